@@ -71,6 +71,12 @@ def test_batched_equals_single(name):
         for key, value in _array_fields(single).items():
             got = np.asarray(getattr(batch, key))[m]
             assert got.shape == np.shape(value), key
+            if key == "iterations":
+                # A count, not a result: the stopping test compares a step with a tolerance, and a
+                # step that lands within rounding of it may stop one iteration earlier or later
+                # on another CPU (SIMD summation order); the fitted values below are what must agree.
+                assert abs(int(got) - int(value)) <= 1, (key, int(got), int(value))
+                continue
             # 1e-12 relative.  Residuals are differences of lengths of the element's
             # size, so "relative" is to that size; off-diagonal covariance and frame
             # entries near zero are relative to the largest entry of the field.
