@@ -512,6 +512,47 @@ def _sensitivity(output, chosen, measured, preds, sens_preds, rows, qualificatio
     return out
 
 
+def _acceptance(preds, spread, table) -> dict:
+    """Issue 11's two checks on the main run, and the U each single known practice gives.
+
+    The main run's U is a prediction for a lab whose qualification practice is unknown (the
+    thesis prints none): it contains the spread between the practices.  A lab that knows its
+    practice states the U of that practice alone (a sensitivity row with one alternative).
+    Both are reported; neither is chosen by how it compares with the MPE or Appendix A.
+    """
+    over = [q.setup for q in preds if q.U > MPE_E_38MM]
+    random_U = []
+    for q in preds:
+        for c in (q.budget or {"measurands": [{"contributors": []}]})["measurands"][0]["contributors"]:
+            if c["contributor"] == "random":
+                random_U.append(2 * c["u_um"])
+    known = []
+    for r in table:
+        if not r["main"] and len({tuple(a) for a in r["qualification"]}) == 1:
+            above = sum(1 for s in r["per_setup"] if s["U_um"] > MPE_E_38MM * 1e6)
+            known.append({"label": r["label"], "U_min_um": r["U_min_um"], "U_max_um": r["U_max_um"],
+                          "setups_above_mpe": above, "setups": r["setups"],
+                          "spread_predicted_um": r["spread_predicted_um"]})
+    n_alt = len(set(preds[0].qualification))
+    reading = (f"The main run's U ({min(q.U for q in preds) * 1e6:.2f}-{max(q.U for q in preds) * 1e6:.2f} µm) "
+               + (f"predicts the result of a lab whose qualification practice is unknown ({n_alt} alternatives "
+                  "drawn per trial), so it contains the spread between the practices. " if n_alt > 1 else
+                  "is for the one qualification practice given. ")
+               + (f"It is below MPE_E(38.137 mm) = {MPE_E_38MM * 1e6:.3f} µm in every setup. " if not over else
+                  f"It exceeds MPE_E(38.137 mm) = {MPE_E_38MM * 1e6:.3f} µm in {len(over)} of {len(preds)} "
+                  "setups. ")
+               + (f"The random term alone (the thesis's 0.9 µm repeatability, in the ring's and the "
+                  f"qualification's touches) gives U = {min(random_U):.2f}-{max(random_U):.2f} µm. "
+                  if len(random_U) == len(preds) else "")
+               + "MPE_E is specified for the maker's reference stylus; the setups use 30 mm and 60 mm styli at "
+               "A up to 90°. Nothing is scaled to meet the MPE.")
+    return {"spread_predicted_um": spread["predicted"], "spread_at_least_0_3_um": bool(spread["predicted"] >= 0.3),
+            "mpe_e_38mm_um": MPE_E_38MM * 1e6, "U_max_um": max(q.U for q in preds) * 1e6,
+            "all_U_below_mpe": not over, "setups_above_mpe": over,
+            "U_random_only_um": [min(random_U), max(random_U)] if len(random_U) == len(preds) else None,
+            "known_practice": known, "reading": reading}
+
+
 def _figures(output, chosen, preds, analyses, thesis_analyses, measured) -> None:
     import matplotlib
 
@@ -615,6 +656,7 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
         "no pattern or parameter was chosen by how well it scores on Appendix A.",
     ]
     qual = preds[0].qualification
+    acceptance = _acceptance(preds, spread, table)
     summary = {
         "study": "ring gauge, thesis chapter 6 (Tables 6.3-6.6)",
         "model": model,
@@ -636,6 +678,7 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
                           "sphere": "Ø25.4 mm reference sphere, every setup (thesis 6.3)",
                           "sources": list(QUALIFICATION_SOURCES)},
         "sensitivity": table,
+        "acceptance": acceptance,
         "setups": per_setup,
         "notes": notes,
     }
@@ -699,6 +742,14 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
         "practice (sources in summary.json, `qualification.sources`), and the sensitivity table repeats the "
         "prediction for each alone and for other patterns. Nothing was chosen by its score on Appendix A.", "",
     ]
+    lines += ["## U against the machine's MPE_E", "", acceptance["reading"], ""]
+    if acceptance["known_practice"]:
+        lines += [_markdown(["practice known to the lab", "U / µm", "setups above MPE_E", "spread / µm"],
+                            [[r["label"], f"{r['U_min_um']:.2f}-{r['U_max_um']:.2f}",
+                              f"{r['setups_above_mpe']} of {r['setups']}", f"{r['spread_predicted_um']:.2f}"]
+                             for r in acceptance["known_practice"]]),
+                  "Each row: the sensitivity run with that one practice (its a-priori trials), i.e. the U a lab "
+                  "that knows it qualifies that way would state.", ""]
     if len(table) > 1:
         lines += ["## Qualification sensitivity", "",
                   _markdown(["qualification", "alternatives", "plausible means", "plausible values", "spread / µm",

@@ -111,6 +111,28 @@ def test_the_main_qualification_is_a_mixture_of_its_alternatives(sensitivity):
         assert eq - at15 > 1.0e-6  # the 15° touches leave the pole in the effective tip: a smaller bore
 
 
+def test_acceptance_block_reads_the_main_run_and_each_known_practice(sensitivity):
+    # issue 11's checks recomputed from the per-setup figures: U of the main run (practice unknown)
+    # against MPE_E(38.137 mm) = (3 + 3 * 38.137/1000) µm, and the U each single practice gives
+    out, summary = sensitivity
+    acc = summary["acceptance"]
+    mpe = 3.0 + 3.0 * 38.13735 / 1000
+    np.testing.assert_allclose(acc["mpe_e_38mm_um"], mpe, rtol=0, atol=1e-9)
+    U = {r["setup"]: r["U_um"] for r in summary["setups"]}
+    assert acc["setups_above_mpe"] == [k for k, v in U.items() if v > mpe]
+    assert acc["all_U_below_mpe"] == all(v <= mpe for v in U.values())
+    assert acc["spread_at_least_0_3_um"] == (summary["spread_um"]["predicted"] >= 0.3)
+    singles = [r for r in summary["sensitivity"] if len({tuple(a) for a in r["qualification"]}) == 1]
+    assert [k["label"] for k in acc["known_practice"]] == [r["label"] for r in singles]
+    for k, r in zip(acc["known_practice"], singles, strict=True):
+        assert k["setups_above_mpe"] == sum(p["U_um"] > mpe for p in r["per_setup"])
+    # the random term alone: 2 u from the budget's random entry of every setup
+    rnd = [2 * c["u_um"] for s in summary["setups"] for c in s["budget"]["measurands"][0]["contributors"]
+           if c["contributor"] == "random"]
+    np.testing.assert_allclose(acc["U_random_only_um"], [min(rnd), max(rnd)], rtol=1e-12)
+    assert "## U against the machine's MPE_E" in (out / "summary.md").read_text()
+
+
 def test_headline_counts_are_pinned(study):
     # The headline of the study, pinned on a documented, seeded reduced run (the fixture: quick,
     # 2000 a-priori trials per setup, seed 7; the default run is adaptive with n_dig = 1, seed
