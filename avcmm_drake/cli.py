@@ -525,11 +525,9 @@ def cmd_uncertainty(args) -> dict:
     distributed = args.workers != 1 or args.scheduler is not None
     repeat = None
     if args.method in ("repeat", "repeat-engine"):
-        if distributed and qual is not None:
-            raise ValueError(f"--method {args.method} on a Dask cluster does not re-run the probe qualification; use "
-                             "--workers 1, the reuse method, or qualification.tip: ideal")
-        # On a cluster each worker builds its own engine from the scenario (Drake diagrams do not pickle).
-        repeat = (RepeatTask(scenario, program, args.feature) if distributed
+        # On a cluster each worker builds its own engine from the scenario (Drake diagrams do not pickle)
+        # and re-touches the qualification from the task's data.
+        repeat = (RepeatTask(scenario, program, args.feature, qual) if distributed
                   else repeat_runner(cmm, program, model, args.feature, qual))
     bar = None if OUT.json else ProgressBar(label="Monte Carlo")
     try:

@@ -40,7 +40,12 @@ from avcmm_drake.exceptions import CrashError, ProbeMissError, TravelLimitError
 from avcmm_drake.metrology import fitting
 from avcmm_drake.metrology.convergence import NonConvergedFitError, require_converged
 from avcmm_drake.metrology.errors.base import ContactBatch, ErrorModel
-from avcmm_drake.metrology.qualification import SphereQualification, concatenate_batches, draw_sphere_diameter
+from avcmm_drake.metrology.qualification import (
+    SphereQualification,
+    concatenate_batches,
+    distinct_alternatives,
+    draw_sphere_diameter,
+)
 from avcmm_drake.metrology.uncertainty import (
     DEFAULT_MAX_TRIALS,
     MonteCarloResult,
@@ -269,12 +274,15 @@ def estimate_uncertainty(
         probe-map and thermal draws as the measurement, its own per-contact random
         draws) and a draw of the sphere's calibrated diameter, and evaluates the
         measurand on the trial's measured points corrected by the trial's tip offset,
-        with the trial's effective tip radius.  For ``method="repeat"`` the ``repeat``
+        with the trial's effective tip radius.  For the repeat methods the ``repeat``
         callable must then return the qualification's points followed by the
         measurement's (see :func:`repeat_runner`).  ``None``: the nominal tip (the
         thesis's "ideal" probe).  A sequence of them: an uncertain qualification (e.g.
         the unknown start longitude of the pattern), each trial taking one of the
-        equally likely alternatives (reuse method).
+        equally likely alternatives (drawn after the sphere diameter, the same rule for
+        every method).  The reuse method simulates every listed alternative's touches; the
+        repeat methods' ``repeat`` touches each distinct one once (a repeated alternative
+        is a weight) and returns their points in first-appearance order.
     executor : concurrent.futures.Executor, optional
         Run the Monte Carlo chunks (reuse) or trials (repeat) there, e.g. on a Dask
         cluster from :func:`avcmm_drake.distributed.open_executor`; the results are the
@@ -314,10 +322,12 @@ def estimate_uncertainty(
         settings["qualification"] = {"pattern": quals[0].pattern, "touches": k_q, "alternatives": len(quals),
                                      "sphere_diameter": quals[0].sphere_diameter,
                                      "u_sphere_diameter": quals[0].u_sphere_diameter}
+    # reuse: every alternative's touches are simulated, in the order given; the repeat methods touch each
+    # distinct alternative once (a repeated one is a weight) and return their points in first-appearance order
+    layout = _Layout.of(quals, distinct=method != "reuse")
     evaluated = contacts
-    for q in reversed(quals):
+    for q in reversed(layout.touched):
         evaluated = concatenate_batches(q.contacts, evaluated)
-    bounds = np.cumsum([0] + [q.contacts.n for q in quals])
 
     def values(rng, m, measured):
         """The measurand of one chunk of measured points (qualification touches first)."""
@@ -330,14 +340,15 @@ def estimate_uncertainty(
         if not quals:
             return np.asarray(meas(measured), dtype=float).reshape(m, len(names))
         diameter = draw_sphere_diameter(rng, m, quals[0].sphere_diameter, quals[0].u_sphere_diameter)
-        fits = [q.fit(measured[:, bounds[j]:bounds[j + 1]], diameter) for j, q in enumerate(quals)]
-        if len(fits) == 1:
+        fits = [q.fit(measured[:, lo:hi], diameter) for q, (lo, hi) in zip(layout.touched, layout.blocks,
+                                                                          strict=True)]
+        if len(quals) == 1:
             r_eff, offset = fits[0].tip_radius, fits[0].offset
         else:  # an uncertain qualification: each trial takes one of the equally likely alternatives
-            pick = rng.integers(0, len(fits), size=m)
+            pick = layout.which[rng.integers(0, len(quals), size=m)]
             r_eff = np.stack([f.tip_radius for f in fits])[pick, np.arange(m)]
             offset = np.stack([f.offset for f in fits])[pick, np.arange(m)]
-        out = meas(measured[:, k_q:] - offset[:, None, :], tip_radius=r_eff)
+        out = meas(measured[:, layout.touches:] - offset[:, None, :], tip_radius=r_eff)
         return np.asarray(out, dtype=float).reshape(m, len(names))
 
     error_model.check_coverage(evaluated)  # data that do not cover the contacts fail now, not in a trial
@@ -352,18 +363,19 @@ def estimate_uncertainty(
                                         executor=executor)
         return _wrap(result, measurand=spec, nominal=nominal, method=method,
                      settings={**settings, "chunk": chunk})
-    if len(quals) > 1:
-        raise ValueError(f"method={method!r} re-runs one qualification per trial; got {len(quals)} alternatives "
-                         "(use the reuse method for an uncertain qualification)")
     if repeat is None:
         raise ValueError(f"method={method!r} needs repeat=, a callable(trial rng) -> measured points (n, 3) such as "
                          "repeat_runner(...) or RepeatTask(...)")
+    _check_repeat_alternatives(repeat, layout.touched)
+    if quals:
+        settings["qualification"]["distinct"] = len(layout.touched)
 
     def check(points):
         if points.shape[-2:] != evaluated.tip_center.shape:
             raise ValueError(
                 f"the repeat run returned {points.shape[-2]} points; the measurement has {contacts.n}"
-                + (f" after {k_q} qualification touches" if k_q else "")
+                + (f" after {layout.touches} qualification touches ({len(layout.touched)} distinct alternatives)"
+                   if quals else "")
             )
         return points
 
@@ -505,6 +517,45 @@ def _qualifications(qualification, contacts: ContactBatch) -> list:
     return quals
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """Where each qualification alternative's touches are among a trial's points.
+
+    ``touched``: the qualifications whose touches a trial's points hold, in order; ``blocks``:
+    their (start, stop) columns; ``which`` (len(alternatives),): each alternative's index in
+    ``touched``; ``touches``: the column where the measurement's points start.
+    """
+
+    touched: list
+    blocks: list
+    which: np.ndarray
+    touches: int
+
+    @classmethod
+    def of(cls, quals: list, *, distinct: bool) -> "_Layout":
+        if distinct:
+            touched, which = distinct_alternatives(quals)
+        else:
+            touched, which = list(quals), np.arange(len(quals))
+        ends = np.cumsum([0] + [q.contacts.n for q in touched]).tolist()
+        return cls(touched, list(zip(ends[:-1], ends[1:], strict=True)), which, ends[-1])
+
+
+def _check_repeat_alternatives(repeat, touched: list) -> None:
+    """The repeat run must touch the distinct qualification alternatives the estimate compensates with."""
+    own = getattr(repeat, "sphere_qualifications", None)
+    if own is None:
+        return  # a plain callable: only the number of points it returns is checked
+    own = list(own)
+    if len(own) != len(touched) or not all(len(distinct_alternatives([a, b])[0]) == 1
+                                           for a, b in zip(own, touched, strict=True)):
+        raise ValueError(
+            f"the repeat run touches {len(own)} distinct qualification alternative(s); qualification= has "
+            f"{len(touched)} distinct one(s) that differ from them: give repeat_runner(..., qualification=) the "
+            "same Qualification objects (in the same order) whose .monte_carlo go to qualification="
+        )
+
+
 def _check_qualification(qualification, contacts: ContactBatch) -> None:
     if not isinstance(qualification, SphereQualification):
         raise TypeError(f"qualification is a {type(qualification).__name__}; expected a SphereQualification "
@@ -526,7 +577,13 @@ def repeat_runner(cmm, program, error_model: ErrorModel, feature: str, qualifica
     With ``qualification`` (a :class:`~avcmm_drake.qualify.Qualification` of the feature's
     stylus and angle) each trial first re-touches the reference sphere at the same points
     with the trial's machine, and returns those points followed by the feature's (pass
-    ``qualification=q.monte_carlo`` to :func:`estimate_uncertainty`).
+    ``qualification=q.monte_carlo`` to :func:`estimate_uncertainty`).  A sequence of them
+    (an uncertain qualification, equally likely alternatives): each trial touches the sphere
+    once per *distinct* alternative (:func:`~avcmm_drake.metrology.qualification.distinct_alternatives`:
+    one listed twice is a weight, touched once), all with the trial's machine, and returns
+    their points in first-appearance order, then the feature's; pass the same sequence's
+    ``.monte_carlo`` to :func:`estimate_uncertainty`, which picks the alternative per trial
+    as the reuse method does.
 
     Each call draws one trial's realization from the given Generator, puts the
     geometric errors into the machine (the parametric errors as error frames of the
@@ -545,6 +602,21 @@ def repeat_runner(cmm, program, error_model: ErrorModel, feature: str, qualifica
         reported point is the true one minus the volumetric error).
     """
     return RepeatRun(cmm, program, error_model, feature, qualification)
+
+
+def _distinct_qualifications(qualification) -> list:
+    """The distinct alternatives (vcmm ``Qualification`` objects) of a repeat run's qualification."""
+    if qualification is None:
+        return []
+    quals = [qualification] if hasattr(qualification, "monte_carlo") else list(qualification)
+    if not quals:
+        raise ValueError("qualification is an empty sequence; give a Qualification, a sequence of them, or None")
+    for q in quals:
+        if not hasattr(q, "monte_carlo"):
+            raise TypeError(f"qualification holds a {type(q).__name__}; expected the Qualification of "
+                            "VirtualCmm.qualify() (its touches are re-run in every trial)")
+    _, which = distinct_alternatives([q.monte_carlo for q in quals])
+    return [quals[int(np.flatnonzero(which == j)[0])] for j in range(int(which.max()) + 1)]
 
 
 class RepeatRun:
@@ -572,8 +644,25 @@ class RepeatRun:
                 )
         self.cmm, self.program, self.error_model = cmm, program, error_model
         self.feature, self.qualification = feature, qualification
+        self.touched = _distinct_qualifications(qualification)
         self._chain_ctx = cmm.station.diagram.CreateDefaultContext()
         self._batched = None
+        self._source = None  # the run whose engine and batched solver this one shares (with_error_model)
+
+    @property
+    def sphere_qualifications(self) -> list:
+        """The :class:`SphereQualification` of each distinct alternative this run touches, in order."""
+        return [q.monte_carlo for q in self.touched]
+
+    def with_error_model(self, error_model: ErrorModel) -> "RepeatRun":
+        """The same program and qualifications with another error model (e.g. one contributor of a
+        budget), sharing this run's engine and its batched solver (the nominal run does not depend
+        on the errors)."""
+        other = RepeatRun.__new__(RepeatRun)
+        other.__dict__.update(self.__dict__)
+        other.error_model = error_model
+        other._source = self if self._source is None else self._source
+        return other
 
     def __call__(self, rng: np.random.Generator) -> np.ndarray:
         return self.trial(self.error_model.sample(rng, 1), 0)
@@ -582,14 +671,13 @@ class RepeatRun:
         """Qualification touches and the program's run; (contacts returned, all contacts, retracts)."""
         cmm, station = self.cmm, self.cmm.station
         touched = []
-        qualification = self.qualification
-        if qualification is not None:
+        for qualification in self.touched:  # each distinct alternative once, with the trial's machine
             from avcmm_drake.qualify import touch_sphere
 
             cmm.set_probe_angles(qualification.a_deg, qualification.b_deg)
-            touched = touch_sphere(cmm, np.array([c.nominal_normal for c in qualification.contacts]),
-                                   qualification.monte_carlo.reference_centre,
-                                   clearance=station.scenario.qualification.clearance)
+            touched += touch_sphere(cmm, np.array([c.nominal_normal for c in qualification.contacts]),
+                                    qualification.monte_carlo.reference_centre,
+                                    clearance=station.scenario.qualification.clearance)
         result = cmm.replay(self.program)
         retract = [station.scenario.motion.retract] * len(touched)
         retract += [s.retract if s.retract is not None else station.scenario.motion.retract
@@ -652,6 +740,8 @@ class RepeatRun:
         Raises ValueError for a contact the batched solver does not know (on a hole's rim edge;
         :mod:`avcmm_drake.batched_repeat`).
         """
+        if self._source is not None:
+            return self._source.batched()
         if self._batched is None:
             import dataclasses
 
@@ -752,21 +842,30 @@ _ENGINES: dict = {}  # per process: RepeatTask key -> the repeat runner built fr
 class RepeatTask:
     """A picklable repeat-method trial: builds the engine from the scenario once per process.
 
-    ``RepeatTask(scenario, program, feature)(rng)`` returns what
+    ``RepeatTask(scenario, program, feature, qualification)(rng)`` returns what
     ``repeat_runner(VirtualCmm(scenario), program, build_error_model(scenario.errors, type),
-    feature)(rng)`` returns.  A Drake diagram (and the scenario's Drake ``Transform``
-    poses) cannot be sent to another process, so the task carries the scenario and the
-    program as their YAML text and each worker process builds its own station the first
-    time it runs one (cached by ``key``, the task's identity).
+    feature, qualification)(rng)`` returns (``qualification``: None, a ``Qualification`` or a
+    sequence of them, carried as data: each worker re-touches their points).  A Drake
+    diagram (and the scenario's Drake ``Transform`` poses) cannot be sent to another
+    process, so the task carries the scenario and the program as their YAML text and each
+    worker process builds its own station the first time it runs one (cached by ``key``,
+    the task's identity).
     """
 
-    def __init__(self, scenario, program, feature: str):
+    def __init__(self, scenario, program, feature: str, qualification=None):
         from pydrake.common.yaml import yaml_dump_typed
 
         self.scenario_yaml = yaml_dump_typed(scenario)
         self.program_yaml = yaml_dump_typed(program)
         self.feature = feature
+        # the qualifications are plain data (their touches' contacts); each worker re-touches them
+        self.touched = _distinct_qualifications(qualification)
         self.key = uuid.uuid4().hex
+
+    @property
+    def sphere_qualifications(self) -> list:
+        """As :attr:`RepeatRun.sphere_qualifications` (the distinct alternatives touched)."""
+        return [q.monte_carlo for q in self.touched]
 
     def runner(self):
         """The repeat runner of this process (built on first use)."""
@@ -781,7 +880,7 @@ class RepeatTask:
             cmm = VirtualCmm(scenario)
             model = build_error_model(scenario.errors, scenario.cmm.type)
             program = InspectionProgram.load(self.program_yaml)
-            run = _ENGINES[self.key] = repeat_runner(cmm, program, model, self.feature)
+            run = _ENGINES[self.key] = repeat_runner(cmm, program, model, self.feature, self.touched or None)
         return run
 
     def __call__(self, rng: np.random.Generator) -> np.ndarray:
@@ -826,8 +925,8 @@ class UncertaintyBudget:
     """Per-contributor budget of a measurement: one entry per contributor switched on alone.
 
     ``u_sum`` is the root sum of squares of the entries' ``u`` (equal to the full model's
-    u when the contributors act independently and linearly); ``trials`` and ``seed`` of
-    each one-contributor run.  The qualification (when given) stays on in every run: it
+    u when the contributors act independently and linearly); ``trials``, ``seed`` and
+    ``method`` of each one-contributor run.  The qualification (when given) stays on in every run: it
     is part of the measurement, not a contributor; its sphere's calibration uncertainty
     is the ``qualification sphere`` entry.
     """
@@ -839,10 +938,11 @@ class UncertaintyBudget:
     u_sum: np.ndarray
     trials: int
     seed: object
+    method: str = "reuse"
 
     def to_dict(self) -> dict:
         """Plain data: SI values and µm figures for lengths, per measurand."""
-        out = {"trials": int(self.trials), "seed": self.seed, "measurands": []}
+        out = {"trials": int(self.trials), "seed": self.seed, "method": self.method, "measurands": []}
         for i, name in enumerate(self.names):
             length = self.units[i] == "m"
             rows = []
@@ -861,13 +961,16 @@ class UncertaintyBudget:
 
 
 def uncertainty_budget(contacts: ContactBatch, *, error_model: ErrorModel, measurand, trials: int = 10_000,
-                       seed=None, qualification: SphereQualification | None = None, p: float = 0.95,
-                       chunk: int | None = None) -> UncertaintyBudget:
-    """The uncertainty budget of a measurement (reuse method, ``trials`` a-priori trials per entry).
+                       seed=None, qualification: SphereQualification | tuple | None = None, p: float = 0.95,
+                       chunk: int | None = None, method: str = "reuse", repeat=None) -> UncertaintyBudget:
+    """The uncertainty budget of a measurement (``trials`` a-priori trials per entry).
 
     One Monte Carlo run per contributor of ``error_model`` with only that contributor on,
     and, when the qualification's sphere has a calibration uncertainty, one with only
     that on.  Each run uses the seed ``[seed, j]`` for its j-th entry (reproducible).
+    ``method``: as for :func:`estimate_uncertainty`; for the repeat methods ``repeat`` is the
+    full model's :class:`RepeatRun`, whose ``with_error_model`` gives each entry's run (sharing
+    the engine and the batched solver's nominal run).
 
     Examples
     --------
@@ -885,11 +988,16 @@ def uncertainty_budget(contacts: ContactBatch, *, error_model: ErrorModel, measu
             for c in error_model.contributors]
     if _sphere_u(qualification) > 0:
         runs.append((SPHERE_CONTRIBUTOR, SPHERE_CONTRIBUTOR, ErrorModel(()), qualification))
+    _check_method(method)
+    if method != "reuse" and not callable(getattr(repeat, "with_error_model", None)):
+        raise ValueError(f"a budget by method={method!r} needs repeat=, the full model's repeat_runner(...): each "
+                         f"entry re-runs it with one contributor; got {type(repeat).__name__}")
     entries, names, units, nominal = [], None, None, None
     for j, (name, label, model, qual) in enumerate(runs):
         r = estimate_uncertainty(contacts, error_model=model, measurand=measurand, trials=trials, p=p,
                                  seed=[*np.atleast_1d(seed if seed is not None else 0).tolist(), j], chunk=chunk,
-                                 qualification=qual)
+                                 qualification=qual, method=method,
+                                 repeat=None if method == "reuse" else repeat.with_error_model(model))
         names, units, nominal = r.names, r.units, r.nominal
         entries.append((name, label, r.y - r.nominal, r.u))
     if not entries:
@@ -897,12 +1005,12 @@ def uncertainty_budget(contacts: ContactBatch, *, error_model: ErrorModel, measu
         names = tuple(getattr(measurand, "names", ("value",)))
         units = tuple(getattr(measurand, "units", ("",) * k))
         nominal = np.asarray(measurand(contacts.tip_center[None]), dtype=float).reshape(-1)
-        return UncertaintyBudget(names, units, nominal, (), np.zeros(k), int(trials), seed)
+        return UncertaintyBudget(names, units, nominal, (), np.zeros(k), int(trials), seed, method)
     var = np.sum([u**2 for *_, u in entries], axis=0)
     safe = np.where(var > 0, var, 1.0)
     out = tuple(BudgetEntry(name, label, np.asarray(shift), np.asarray(u), np.where(var > 0, u**2 / safe, 0.0))
                 for name, label, shift, u in entries)
-    return UncertaintyBudget(names, units, nominal, out, np.sqrt(var), int(trials), seed)
+    return UncertaintyBudget(names, units, nominal, out, np.sqrt(var), int(trials), seed, method)
 
 
 def _without_sphere(qualification):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import threading
 import time
@@ -13,6 +14,7 @@ from conftest import ROOT, SCENARIOS
 from distributed import default_client
 from numpy.testing import assert_array_equal
 
+import avcmm_drake.estimate as estimate_module
 from avcmm_drake import CircleMeasurand, VirtualCmm, load_scenario
 from avcmm_drake.distributed import check_scheduler_address, open_executor
 from avcmm_drake.estimate import RepeatTask, estimate_uncertainty, repeat_runner
@@ -70,6 +72,21 @@ def test_repeat_method_on_workers_that_build_their_own_engine(cluster, ring):
     spread = estimate_uncertainty(batch, **kw, repeat=RepeatTask(scenario, program, "bore"), executor=cluster)
     assert_array_equal(spread.monte_carlo.samples, serial.monte_carlo.samples)
     assert np.std(serial.monte_carlo.samples) > 1e-8  # the trials differ: a real Monte Carlo
+
+
+def test_a_repeat_task_with_qualification_alternatives_carries_them_to_its_process(ring):
+    # what a worker gets: the task pickled, its engine built from the scenario's YAML in that process,
+    # both touch sets (an uncertain qualification, the first twice as likely) re-touched from the data
+    scenario, program, cmm, batch, measurand, model = ring
+    quals = (cmm.qualify(), cmm.qualify(), cmm.qualify("5", level_deg=15.0))
+    task = pickle.loads(pickle.dumps(RepeatTask(scenario, program, "bore", quals)))
+    assert len(task.touched) == 2 and task.key not in estimate_module._ENGINES
+    kw = dict(error_model=model, measurand=measurand, method="repeat", trials=24, seed=7, keep_samples=True,
+              qualification=tuple(q.monte_carlo for q in quals))
+    serial = estimate_uncertainty(batch, **kw, repeat=repeat_runner(cmm, program, model, "bore", quals))
+    moved = estimate_uncertainty(batch, **kw, repeat=task)
+    assert task.runner().cmm is not cmm and serial.settings["qualification"]["distinct"] == 2
+    assert_array_equal(moved.monte_carlo.samples, serial.monte_carlo.samples)
 
 
 def _slow_normal(rng, m):

@@ -94,6 +94,77 @@ def test_a_trial_beyond_its_certificate_goes_through_the_engine(ring):
     assert_allclose(fallback.monte_carlo.samples, fast.monte_carlo.samples, rtol=0, atol=4 * ATOL)
 
 
+@pytest.fixture(scope="module")
+def alternatives(ring):
+    """Two qualification alternatives of the ring's stylus, the first twice as likely (listed twice)."""
+    saved = dict(ring.cmm.qualifications)
+    other = ring.cmm.qualify("5", start_longitude_deg=0.0, level_deg=15.0)  # side touches 15° above the equator
+    ring.cmm.qualifications.clear()
+    ring.cmm.qualifications.update(saved)  # the module's other tests keep the scenario's qualification
+    quals = (ring.q, ring.q, other)
+    meas = CircleMeasurand(normal=np.array([0, 0, 1.0]), plane_point=ring.batch.tip_center[0], tip_radius=0.001)
+    return SimpleNamespace(quals=quals, mc=tuple(q.monte_carlo for q in quals), meas=meas,
+                           run=repeat_runner(ring.cmm, ring.program, ring.model, "bore", quals))
+
+
+def test_two_qualification_alternatives_batched_equals_the_engine(ring, alternatives):
+    """Each distinct alternative touched once with the trial's machine, then the bore: 5 + 5 + 4 points."""
+    got = _compare(alternatives.run, ring.model, trials=3, seed=12)
+    assert got.points.shape == (3, 5 + 5 + 4, 3)
+    assert [q.pattern for q in alternatives.run.touched] == [ring.q.pattern, "5"]
+    # the same points as the single-qualification run for the first touch set and the bore (same draws;
+    # the random term's per-contact draws are indexed by position, so leave it out for this comparison)
+    model = ErrorModel(tuple(c for c in ring.model.contributors if c.name != "random"))
+    realizations = model.sample(np.random.default_rng(12), 3)
+    mixed = alternatives.run.with_error_model(model).batched().measure(model, realizations, 3).points
+    single = ring.run.batched().measure(model, realizations, 3).points
+    assert_allclose(mixed[:, :5], single[:, :5], rtol=0, atol=ATOL)
+    assert_allclose(mixed[:, 10:], single[:, 5:], rtol=0, atol=ATOL)
+    # engine fallback of the shared solver: the budget's one-contributor runner re-runs its own model
+    assert_allclose(mixed[1], alternatives.run.with_error_model(model).trial(realizations, 1), rtol=0, atol=ATOL)
+
+
+def test_alternatives_estimates_by_batched_and_engine_agree(ring, alternatives):
+    kw = dict(error_model=ring.model, measurand=alternatives.meas, trials=6, seed=4, chunk=3, keep_samples=True,
+              p=0.5, repeat=alternatives.run, qualification=alternatives.mc)
+    fast = estimate_uncertainty(ring.batch, method="repeat", **kw)
+    slow = estimate_uncertainty(ring.batch, method="repeat-engine", **kw)
+    assert fast.settings["qualification"]["alternatives"] == 3 and fast.settings["qualification"]["distinct"] == 2
+    assert_allclose(fast.monte_carlo.samples, slow.monte_carlo.samples, rtol=0, atol=4 * ATOL)
+
+
+def test_a_trial_that_picks_an_alternative_gets_that_alternatives_result(ring, alternatives):
+    """Second method: the same seed with each alternative alone.  Without the random term (whose
+    per-contact draws are indexed by position) a trial's draws do not depend on the touches before
+    the bore, and the pick is the chunk's last draw, so every trial of the mixture equals the
+    single-alternative run of the alternative it picked, and about 2/3 pick the first (weight 2 of 3)."""
+    model = ErrorModel(tuple(c for c in ring.model.contributors if c.name != "random"))
+    trials = 2000
+    kw = dict(error_model=model, measurand=alternatives.meas, trials=trials, seed=9, chunk=1000,
+              keep_samples=True, method="repeat")
+
+    def samples(quals):
+        run = alternatives.run.with_error_model(model) if len(quals) == 3 else \
+            repeat_runner(ring.cmm, ring.program, model, "bore", quals[0])
+        r = estimate_uncertainty(ring.batch, repeat=run, qualification=tuple(q.monte_carlo for q in quals), **kw)
+        assert r.settings["engine_trials"] == 0
+        return r.monte_carlo.samples.reshape(-1)
+
+    mixed = samples(alternatives.quals)
+    first, second = samples(alternatives.quals[:1]), samples(alternatives.quals[2:])
+    assert np.abs(first - second).min() > 1e-8  # the alternatives differ in every trial (15°: a smaller bore)
+    picks_first = np.abs(mixed - first) <= 4 * ATOL
+    assert np.all(picks_first | (np.abs(mixed - second) <= 4 * ATOL))
+    # binomial(2000, 2/3): std 0.0105 of the fraction; 5 of them
+    assert abs(picks_first.mean() - 2 / 3) < 0.053
+
+
+def test_a_repeat_run_with_other_alternatives_is_refused(ring, alternatives):
+    with pytest.raises(ValueError, match="touches 1 distinct qualification alternative.*has 2 distinct"):
+        estimate_uncertainty(ring.batch, error_model=ring.model, measurand=alternatives.meas, trials=20, seed=1,
+                             method="repeat", repeat=ring.run, qualification=alternatives.mc)
+
+
 def _prismatic_program(stylus):
     """Top face 0.3 mm from the block's edge, the bore (a void), the boss (a cylinder), a 40 mm sphere."""
     o = np.array([0.170, 0.150, 0.0])  # part_a in M

@@ -88,7 +88,8 @@ from avcmm_drake.metrology.errors.base import ContactBatch
 from avcmm_drake.metrology.errors.probe import probe_rotation
 
 __all__ = ["PATTERNS", "QualificationPattern", "qualification_pattern", "touch_normals", "QualificationFit",
-           "fit_qualification", "draw_sphere_diameter", "SphereQualification", "concatenate_batches"]
+           "fit_qualification", "draw_sphere_diameter", "SphereQualification", "concatenate_batches",
+           "distinct_alternatives"]
 
 PATTERNS = ("5", "9", "25", "211", "user")
 
@@ -361,3 +362,50 @@ def concatenate_batches(first: ContactBatch, second: ContactBatch) -> ContactBat
         tip_diameter=cat([first.tip_diameter, second.tip_diameter]), R_MH=first.R_MH,
         part_origin=cat([first.part_origin, second.part_origin]), R_MP=cat([first.R_MP, second.R_MP]),
     )
+
+
+def _same_touches(a: SphereQualification, b: SphereQualification) -> bool:
+    return a is b or (np.array_equal(a.contacts.tip_center, b.contacts.tip_center)
+                      and np.array_equal(a.contacts.direction, b.contacts.direction)
+                      and a.setup == b.setup and np.array_equal(a.reference_centre, b.reference_centre))
+
+
+def distinct_alternatives(alternatives) -> tuple[list, np.ndarray]:
+    """The distinct touch sets among qualification alternatives, and each alternative's index among them.
+
+    An alternative listed twice (a weight: equally likely alternatives, one of them twice as
+    likely) is touched once by the repeat method: two alternatives are the same when their
+    true touches are (same tip centres, probing directions, stylus, angles and reference
+    centre).  Order: first appearance.
+
+    Parameters
+    ----------
+    alternatives : sequence of :class:`SphereQualification`.
+
+    Returns
+    -------
+    (distinct, which) : the distinct alternatives (list) and ``which`` (len(alternatives),),
+        the index of each alternative in ``distinct``.
+
+    Examples
+    --------
+    >>> n = np.array([[0, 0, 1.0], [1, 0, 0], [0, 1, 0], [-1, 0, 0]])
+    >>> batch = ContactBatch(tip_center=0.0137 * n, axes=np.zeros((4, 3)), direction=-n, a_deg=0.0, b_deg=0.0,
+    ...                      stylus_length=0.03, tip_diameter=0.002)
+    >>> q = SphereQualification(batch, np.zeros(3), 0.0254)
+    >>> other = SphereQualification(batch, np.ones(3), 0.0254)
+    >>> distinct, which = distinct_alternatives([q, q, other])
+    >>> len(distinct), which.tolist()
+    (2, [0, 0, 1])
+    """
+    distinct: list = []
+    which = []
+    for q in alternatives:
+        for j, d in enumerate(distinct):
+            if _same_touches(q, d):
+                which.append(j)
+                break
+        else:
+            which.append(len(distinct))
+            distinct.append(q)
+    return distinct, np.array(which, dtype=int)

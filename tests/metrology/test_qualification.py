@@ -196,9 +196,10 @@ def test_an_uncertain_start_longitude_averages_the_bias_and_adds_its_spread():
     # the mean of M Bernoulli(1/2) picks of 0 / 4a has std 2a / sqrt(M); 5 of them
     np.testing.assert_allclose(res.y[0] - 2 * R_BORE, 2 * A4, rtol=0, atol=5 * 2 * A4 / np.sqrt(trials) + TOL)
     np.testing.assert_allclose(res.u[0], 2 * A4, rtol=1e-3)
-    with pytest.raises(ValueError, match="re-runs one qualification per trial; got 2 alternatives"):
+    # the repeat methods take the alternatives too: a repeat run must return both touch sets, then the bore
+    with pytest.raises(ValueError, match=r"returned 4 points; .* after 10 qualification touches \(2 distinct"):
         estimate_uncertainty(bore, error_model=model, measurand=measurand, trials=20, seed=2, qualification=quals,
-                             method="repeat", repeat=lambda rng: None)
+                             method="repeat-engine", repeat=lambda rng: bore.tip_center)
 
 
 def test_5_point_qualification_absorbs_the_mean_pre_travel_at_its_directions():
