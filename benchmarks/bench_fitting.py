@@ -18,11 +18,14 @@ Printed side by side, measured in the same run:
   rounding), looped the same way; the batched call's ratio against it;
 - 10**4 five-point spheres (the design's 5-point sphere Monte Carlo) batched
   and looped the same way;
-- 10**4 twelve-point cylinders warm-started from the nominal fit, 10**3 from
+- 10**5 twelve-point cylinders warm-started from the nominal fit, 10**3 from
   the default multi-start, and a per-set loop of the multi-start fit; the
-  warm-started time per set as a ratio to the 4-point in-plane circle per set
-  measured above (target <= 2), and to an in-plane circle fitted to the same
-  twelve points (the same data per set, 3 parameters instead of 5).
+  warm-started time as a ratio to two in-plane circle fits of the same number
+  of sets (10**5) timed beside it in the same run (a fit of M = 10**4 sets
+  would carry fixed per-call costs that the circle at 10**6 spreads thinner):
+  the 4-point ring circle (the issue's reading, target <= 2) and a circle in
+  the cylinder's cross-section plane fitted to the same twelve points (the
+  like-for-like reading: the same data per set, 3 parameters instead of 5).
 
 The batched and looped results are compared on the looped subset (they are the
 same code, so they agree to rounding).
@@ -32,6 +35,8 @@ Run: .venv/bin/python benchmarks/bench_fitting.py
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from _lean import lean_circle_fit
 from _timing import best_of
@@ -40,7 +45,7 @@ from avcmm_drake.metrology.fitting import fit_circle, fit_cylinder, fit_sphere
 
 M_CIRCLE = 1_000_000
 M_SPHERE = 10_000
-M_CYL_WARM, M_CYL_COLD, CYL_LOOP = 10_000, 1_000, 100
+M_CYL_WARM, M_CYL_COLD, CYL_LOOP = 100_000, 1_000, 100
 LOOP_SETS = 2000
 SIGMA = 1e-6  # m, perturbation of each coordinate
 RING_CENTER = np.array([0.45, 0.30, 0.12])  # m, in the part's x'y' plane
@@ -139,28 +144,57 @@ def main():
     print(f"  speed-up (loop / batched): {t_sl_full / t_sb:8.0f} x")
     sdiff = np.max(np.abs(np.array(sr) - sb.radius[:LOOP_SETS]))
     print(f"  max |radius batched - loop|: {sdiff:.1e} m")
-    cylinders(rng, t_cold / M_CIRCLE)
+    cylinders(rng, pts[:M_CYL_WARM], plane)
 
 
-def cylinders(rng, circle_per_set):
-    """12-point cylinders; ``circle_per_set``: the 4-point in-plane circle's time per set [s]."""
+def interleaved(fns, repeat: int = 5):
+    """Best wall and process times [s] of each of ``fns``, called in turn ``repeat`` times.
+
+    Calling them in turn (not each ``repeat`` times in a row) exposes every one to the
+    same load of a shared machine; the ratios of the best times are then fair.
+    Returns (wall times, CPU times, last results).
+    """
+    wall, cpu, out = [np.inf] * len(fns), [np.inf] * len(fns), [None] * len(fns)
+    for _ in range(repeat):
+        for i, f in enumerate(fns):
+            t0, c0 = time.perf_counter(), time.process_time()
+            out[i] = f()
+            wall[i] = min(wall[i], time.perf_counter() - t0)
+            cpu[i] = min(cpu[i], time.process_time() - c0)
+    return wall, cpu, out
+
+
+def cylinders(rng, ring_pts, plane):
+    """12-point cylinders beside in-plane circles of as many sets (``ring_pts``: 4-point ring sets)."""
     cnom = cylinder_pattern()
     cpts = cnom + rng.normal(scale=SIGMA, size=(M_CYL_WARM,) + cnom.shape)
     start = fit_cylinder(cnom)
-    t_w, w = best_of(lambda: fit_cylinder(cpts, start=start))
-    t_c12, _ = best_of(lambda: fit_circle(cpts, normal=[0.0, 0.0, 1.0], plane_point=cnom.mean(0)))
+    (t_w, t_c4, t_c12), (cpu_w, cpu_c4, cpu_c12), (w, _, _) = interleaved(
+        [
+            lambda: fit_cylinder(cpts, start=start),
+            lambda: fit_circle(ring_pts, **plane),
+            lambda: fit_circle(cpts, normal=[0.0, 0.0, 1.0], plane_point=cnom.mean(0)),
+        ]
+    )
     t_c, c = best_of(lambda: fit_cylinder(cpts[:M_CYL_COLD]), repeat=1)
     t_l, lr = best_of(lambda: [fit_cylinder(cpts[m]).radius for m in range(CYL_LOOP)], repeat=1)
     diff = np.max(np.abs(w.radius[:M_CYL_COLD] - c.radius))
     ldiff = np.max(np.abs(np.array(lr) - c.radius[:CYL_LOOP]))
     per_w, per_c = t_w / M_CYL_WARM * 1e6, t_c / M_CYL_COLD * 1e6
     print("12-point cylinder")
-    print(f"  batched, warm start, M = {M_CYL_WARM:,}: {t_w:8.3f} s  ({per_w:.1f} us/set)")
-    ratio = t_w / M_CYL_WARM / circle_per_set
+    print(f"  batched, warm start, M = {M_CYL_WARM:,}: {t_w:8.3f} s  ({per_w:.2f} us/set)")
+    ratio = t_w / t_c4
     print(
-        f"  warm start per set = {ratio:.2f} x the 4-point in-plane circle per set "
-        f"({circle_per_set * 1e6:.1f} us; target <= 2: {'meets' if ratio <= 2 else 'misses'}); "
-        f"{t_w / t_c12:.2f} x an in-plane circle on the same 12 points ({t_c12 / M_CYL_WARM * 1e6:.1f} us/set)"
+        f"  = {ratio:.2f} x the 4-point in-plane circle, M = {M_CYL_WARM:,} in this run "
+        f"({t_c4 / M_CYL_WARM * 1e6:.2f} us/set; target <= 2: {'meets' if ratio <= 2 else 'misses'})"
+    )
+    print(
+        f"  = {t_w / t_c12:.2f} x an in-plane circle on the same 12 points, M = {M_CYL_WARM:,} "
+        f"({t_c12 / M_CYL_WARM * 1e6:.2f} us/set)"
+    )
+    print(
+        f"  the same ratios in process CPU time: {cpu_w / cpu_c4:.2f} x (4-point circle), "
+        f"{cpu_w / cpu_c12:.2f} x (12-point circle)"
     )
     print(f"  batched, multi-start, M = {M_CYL_COLD:,}: {t_c:8.3f} s  ({per_c:.0f} us/set)")
     print(f"  per-set loop, multi-start      : {t_l / CYL_LOOP * 1e6:8.0f} us/set")

@@ -1199,49 +1199,102 @@ def _cyl_evaluate(s, X):
     return rho - s["r"], J
 
 
-def _cyl_terms(s, X):
-    Y = _local(X, s["p"], s["R"])
-    rho = _radial(Y[0], Y[1])
-    return Y[2], Y[0] / rho, Y[1] / rho, rho - s["r"]
+class _CylinderRows:
+    """Evaluations of the warm-started cylinder (normal equations, gradient, residuals) in reused rows.
 
+    One object per block of sets.  Each evaluation writes the local coordinates
+    x, y, z of the points, the residuals e, the unit radial directions ux, uy
+    and z ux, z uy into ``rows`` (8, n, M) in place instead of some 25 fresh
+    temporaries of that size (1.5 MB each for 12 points and 16384 sets:
+    allocating and faulting them in costs as much as the arithmetic).  Only the
+    first ``Ms`` columns are used when fewer sets are evaluated.  The rows of
+    the last evaluation stay until the next one: :meth:`advance` reads them.
+    Jacobian columns (x0, y0, a, b, r) as in :func:`_cyl_evaluate`: -ux, -uy,
+    -z ux, -z uy, -1.
+    """
 
-def _cyl_grad(z, ux, uy, e):
-    """J^T d for the Jacobian columns of :func:`_cyl_evaluate`."""
-    uxe, uye = ux * e, uy * e
-    return -np.stack([_S(uxe), _S(uye), _SP(uxe, z), _SP(uye, z), _S(e)])
+    def __init__(self, n: int, M: int):
+        self.rows = np.empty((8, n, M))
+
+    def _terms(self, s, X, full=True):
+        """Fill the rows for the sets of X (3, n, Ms) at state s; returns their views."""
+        Ms = X.shape[-1]
+        rows = self.rows[..., :Ms]
+        x, y, z, e, ux, uy, zux, zuy = rows
+        R, p = s["R"], s["p"]
+        q = R[0] * p[0] + R[1] * p[1] + R[2] * p[2]  # R^T p (3, Ms): Y = R^T X - R^T p
+        for k, out in enumerate((x, y, z) if full else (x, y)):
+            np.multiply(X[0], R[0, k], out=out)
+            out += np.multiply(X[1], R[1, k], out=e)
+            out += np.multiply(X[2], R[2, k], out=e)
+            out -= q[k]
+        # rho = sqrt(x^2 + y^2) of normalised coordinates (order 1: no overflow to guard
+        # against; np.hypot rounds the same to an ulp and is about 8 times slower).
+        np.multiply(x, x, out=e)
+        e += np.multiply(y, y, out=ux)
+        np.sqrt(e, out=e)
+        if full:
+            np.divide(x, e, out=ux)
+            np.divide(y, e, out=uy)
+            np.multiply(z, ux, out=zux)
+            np.multiply(z, uy, out=zuy)
+        e -= s["r"]
+        return rows
+
+    def residual(self, s, X):
+        """Residuals (n, Ms) at state s (a new array)."""
+        return self._terms(s, X, full=False)[3].copy()
+
+    def gradient(self, s, X):
+        """Residuals (a view of the rows) and J^T d (5, Ms)."""
+        _, _, _, e, ux, uy, zux, zuy = self._terms(s, X)
+        return e, -np.stack([_SP(ux, e), _SP(uy, e), _SP(zux, e), _SP(zuy, e), _S(e)])
+
+    def normal(self, s, X):
+        """Residuals (a view of the rows), J^T J (5, 5, Ms) and J^T d (5, Ms), in closed form.
+
+        The inner products of the columns ux, uy, z ux, z uy, 1 are 14 sums over the
+        points, far cheaper than factorising J itself.
+        """
+        e, g = self.gradient(s, X)
+        _, _, _, _, ux, uy, zux, zuy = self.rows[..., : X.shape[-1]]
+        cols = (ux, uy, zux, zuy)
+        N = np.empty((5, 5, X.shape[-1]))
+        for i, a in enumerate(cols):
+            for j in range(i, 4):
+                N[i, j] = N[j, i] = _SP(a, cols[j])
+            N[i, 4] = N[4, i] = _S(a)
+        N[4, 4] = float(X.shape[1])
+        return e, N, g
+
+    def advance(self, p, cols=None):
+        """Residuals after the step p from the last evaluation, to first order: d + J p.
+
+        ``cols`` selects columns of the last evaluation (None: all of them); p is
+        (5, len(cols)).  The second-order term is of order |p|^2 (normalised units):
+        gauss_newton uses this only for steps of at most CHORD_REACH (1e-8), where
+        it is at most 1e-16, at the rounding of the residuals themselves.
+        """
+        Ms = p.shape[-1]
+        rows = self.rows[..., :Ms] if cols is None else self.rows[..., cols]
+        t, _, _, e, ux, uy, zux, zuy = rows  # x (t) is free after the evaluation: scratch
+        d = e - p[4]
+        for a, pk in ((ux, p[0]), (uy, p[1]), (zux, p[2]), (zuy, p[3])):
+            d -= np.multiply(a, pk, out=t)
+        return d
 
 
 def _cyl_normal(s, X):
-    """Residuals, J^T J and J^T d of :func:`_cyl_evaluate`'s Jacobian in closed form.
-
-    Columns (x0, y0, a, b, r): -ux, -uy, -z ux, -z uy, -1; their inner products
-    are 15 sums over the points, far cheaper than factorising J itself.
-    """
-    z, ux, uy, e = _cyl_terms(s, X)
-    uxx, uxy, uyy, zz = ux * ux, ux * uy, uy * uy, z * z
-    sxy_z = _SP(uxy, z)
-    rows = (
-        (_S(uxx), _S(uxy), _SP(uxx, z), sxy_z, _S(ux)),
-        (None, _S(uyy), sxy_z, _SP(uyy, z), _S(uy)),
-        (None, None, _SP(uxx, zz), _SP(uxy, zz), _SP(ux, z)),
-        (None, None, None, _SP(uyy, zz), _SP(uy, z)),
-        (None, None, None, None, np.full(z.shape[1], float(z.shape[0]))),
-    )
-    N = np.empty((5, 5, z.shape[1]))
-    for i, row in enumerate(rows):
-        for j in range(i, 5):
-            N[i, j] = N[j, i] = row[j]
-    return e, N, _cyl_grad(z, ux, uy, e)
+    """:meth:`_CylinderRows.normal` in rows of its own (tests and one-off calls)."""
+    return _CylinderRows(X.shape[1], X.shape[-1]).normal(s, X)
 
 
 def _cyl_gradient(s, X):
-    z, ux, uy, e = _cyl_terms(s, X)
-    return e, _cyl_grad(z, ux, uy, e)
+    return _CylinderRows(X.shape[1], X.shape[-1]).gradient(s, X)
 
 
 def _cyl_residual(s, X):
-    Y = _local(X, s["p"], s["R"])
-    return _radial(Y[0], Y[1]) - s["r"]
+    return _CylinderRows(X.shape[1], X.shape[-1]).residual(s, X)
 
 
 def _cyl_valid(s):
@@ -1257,9 +1310,13 @@ def _cone_valid(s):
 
 def _cyl_update(s, p):
     R = s["R"]
-    pt = s["p"] + _apply(R, np.stack([p[0], p[1], np.zeros_like(p[0])]))
-    u = _tilted_axis(R, p[2], p[3])
-    pt = pt - np.sum(pt * u, axis=0) * u
+    rx, ry = R[:, 0], R[:, 1]
+    pt = s["p"] + (rx * p[0] + ry * p[1])
+    u = rx * p[2]
+    u += ry * p[3]
+    u += R[:, 2]
+    u /= np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    pt -= (pt[0] * u[0] + pt[1] * u[1] + pt[2] * u[2]) * u  # the axis point nearest the centroid
     return {
         "p": pt,
         "R": frames_from_axis(u),
@@ -1324,10 +1381,13 @@ def fit_cylinder(
                 "R": frames_from_axis(_unit(st[1])),
                 "r": st[2] / ps.scale,
             }
+            rows = _CylinderRows(X.shape[1], X.shape[-1])
             out = gauss_newton(
-                state, X, None, _cyl_update, xtol=xtol, max_iter=max_iter, normal=_cyl_normal,
-                residual=_cyl_residual, gradient=_cyl_gradient,
+                state, X, None, _cyl_update, xtol=xtol, max_iter=max_iter, normal=rows.normal,
+                residual=rows.residual, gradient=rows.gradient, advance=rows.advance,
             )
+            if np.shares_memory(out.d, rows.rows):  # residuals of the closing evaluation
+                out.d = out.d.copy()
         else:
             out = _robust_fit(
                 X, axes, _cyl_start, _cyl_evaluate, _cyl_update, _cyl_valid, xtol, max_iter

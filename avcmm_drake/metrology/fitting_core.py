@@ -325,14 +325,24 @@ def frames_from_axis(z: np.ndarray) -> np.ndarray:
     The first axis is the normalised cross product of z with the coordinate
     axis least aligned with it, so the frame is a smooth function of z locally.
     """
-    a = np.abs(z)
-    pick = np.argmin(a, axis=0)
-    e = np.zeros_like(z)
-    e[pick, np.arange(z.shape[1])] = 1.0
-    x = cross3(e, z)
-    x /= np.sqrt(np.sum(x * x, axis=0))
-    y = cross3(z, x)
-    return np.stack([x, y, z], axis=1)
+    z0, z1, z2 = z[0], z[1], z[2]
+    a0, a1, a2 = np.abs(z0), np.abs(z1), np.abs(z2)
+    # The picked axis e is argmin |z_k| (the first on ties); x = e x z has one zero component.
+    e0 = (a0 <= a1) & (a0 <= a2)
+    e1 = ~e0 & (a1 <= a2)
+    e2 = ~(e0 | e1)
+    x0 = np.where(e1, z2, np.where(e2, -z1, 0.0))
+    x1 = np.where(e0, -z2, np.where(e2, z0, 0.0))
+    x2 = np.where(e0, z1, np.where(e1, -z0, 0.0))
+    R = np.empty((3, 3) + z.shape[1:])
+    nx = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = (np.divide(c, nx, out=R[i, 0]) for i, c in enumerate((x0, x1, x2)))
+    # Written into the rows of R directly (stacking (3, M) columns costs more than the arithmetic).
+    np.subtract(z1 * x2, z2 * x1, out=R[0, 1])
+    np.subtract(z2 * x0, z0 * x2, out=R[1, 1])
+    np.subtract(z0 * x1, z1 * x0, out=R[2, 1])
+    R[:, 2] = z
+    return R
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -557,6 +567,7 @@ def gauss_newton(
     normal: Callable[[dict, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
     residual: Callable[[dict, np.ndarray], np.ndarray] | None = None,
     gradient: Callable[[dict, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+    advance: Callable[[np.ndarray, np.ndarray | None], np.ndarray] | None = None,
 ) -> GNOutcome:
     """Gauss-Newton iterations vectorised over the set axis.
 
@@ -590,6 +601,13 @@ def gauss_newton(
     by a gradient and two triangular solves.  The fixed point (the fitted
     element) is the same; the kept factor is from a state at most
     ``CHORD_REACH`` from the solution.
+
+    With ``advance(p, cols)`` as well (residuals after the step ``p`` from the
+    last ``normal`` or ``gradient`` evaluation, to first order, ``d + J p``, for
+    its columns ``cols`` or all of them), a set that converges with a step of at
+    most ``CHORD_REACH`` gets its final residuals so, instead of a closing
+    evaluation at the final state: the neglected term is of order ``|p|^2 <=
+    1e-16`` (normalised units), the rounding of the residuals themselves.
     """
 
     def step(sub, Xs):
@@ -610,12 +628,16 @@ def gauss_newton(
     chord = keep_T and gradient is not None
     T_last = None
     near = np.zeros(M, dtype=bool)  # chord: the last step was at most CHORD_REACH
+    lin = keep_T and advance is not None
+    d_fin = None  # lin: final residuals of the sets converged with a step <= CHORD_REACH
+    have = np.zeros(M, dtype=bool)
     for _ in range(max_iter):
         if idx.size == 0:
             break
         if chord and near[idx].any():
-            idx = _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol,
-                                   converged, iterations)
+            idx, d_fin = _chord_iteration(state, X, idx, near, T_last, gradient, update, alive,
+                                          xtol, converged, iterations,
+                                          advance if lin else None, d_fin, have)
             if idx.size == 0:
                 break
         full = idx.size == M  # no gathering while every set iterates
@@ -643,6 +665,15 @@ def gauss_newton(
         pmax = np.max(np.abs(p), axis=0)
         small = pmax <= xtol
         converged[idx[ok & small]] = True
+        if lin:
+            fin = np.flatnonzero(ok & small & (pmax <= CHORD_REACH))
+            if fin.size:
+                c = fin if fin.size > 1 else np.r_[fin, fin]
+                r = advance(p[:, c], c)[:, : fin.size]
+                if d_fin is None:
+                    d_fin = np.empty(r.shape[:-1] + (M,))
+                d_fin[:, idx[fin]] = r
+                have[idx[fin]] = True
         if keep_T:
             if T_last is None:
                 T_last = np.empty(T.shape[:2] + (M,))
@@ -659,20 +690,34 @@ def gauss_newton(
         idx = idx[keep]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         if keep_T and converged.all():
-            d, T, ok = residual(state, X), T_last, converged
+            T, ok = T_last, converged
+            if have.all():
+                d = d_fin
+            elif not have.any():
+                d = residual(state, X)
+            else:
+                d = d_fin
+                miss = np.flatnonzero(~have)
+                cols = miss if miss.size > 1 else np.r_[miss, miss]
+                d[:, miss] = residual({key: v[..., cols] for key, v in state.items()},
+                                      X[..., cols])[:, : miss.size]
         else:
             d, _, T, ok = step(state, X)
     converged &= ok & np.all(np.isfinite(d), axis=0)
     return GNOutcome(state=state, d=d, T=T, iterations=iterations, converged=converged)
 
 
-def _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol, converged, iterations):
+def _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol, converged, iterations,
+                     advance=None, d_fin=None, have=None):
     """One chord step for the active sets ``idx`` that are ``near``; returns the sets still active.
 
     Sets whose chord step is at most ``xtol`` take it and converge; the others
     (and the sets not near) stay active for a full step in the same iteration.
     When the candidates are at least half of all sets the step is computed for
     all of them (gathering would cost more) and taken only by the candidates.
+    With ``advance`` the converging sets' final residuals go into ``d_fin``
+    (allocated here when None) where the chord step is at most CHORD_REACH, and
+    ``have`` marks them.  Returns (the sets still active, d_fin).
     """
     M = X.shape[-1]
     cand = idx[near[idx]]
@@ -699,7 +744,19 @@ def _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol,
                 take &= alive({key: v[..., :n_c] for key, v in new.items()})
     near[cand] = False
     if not take.any():
-        return idx
+        return idx, d_fin
+    if advance is not None:
+        fin = take & (np.max(np.abs(q), axis=0)[: take.size] <= CHORD_REACH)
+        if fin.any():
+            r = advance(q, None)  # every evaluated column: a gather would cost more
+            if d_fin is None:
+                d_fin = np.empty(r.shape[:-1] + (M,))
+            if whole:
+                np.copyto(d_fin, r, where=fin)
+            else:
+                sel = np.flatnonzero(fin)
+                d_fin[:, cand[sel]] = r[:, sel]
+            have[cand[fin] if not whole else fin] = True
     if whole:
         for key, v in new.items():
             state[key] = np.where(take, v, state[key])
@@ -710,7 +767,7 @@ def _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol,
             state[key][..., tgt] = v[..., :n_c][..., take]
     iterations[tgt] += 1
     converged[tgt] = True
-    return idx[~np.isin(idx, tgt, assume_unique=True)]
+    return idx[~np.isin(idx, tgt, assume_unique=True)], d_fin
 
 
 def warn_nonconverged(func: str, converged: np.ndarray, max_iter: int) -> None:

@@ -223,3 +223,29 @@ def test_least_eigenvalue_agrees_with_lapack(case):
     used = ~FC._near_collinear(C)
     assert used.any() or "collinear" in name
     np.testing.assert_allclose(lam[used], ref[used, 0], rtol=0, atol=1e-12 * ref[:, -1].max(), err_msg=name)
+
+
+def test_warm_cylinder_final_residuals_from_the_last_step_match_direct_distances(monkeypatch):
+    """Residuals after the converging step as d + J p (no closing evaluation), against
+    distances computed independently from the returned axis: |(P - point) x axis| - radius.
+
+    Tolerance 2e-16 m: about two ulps of the 0.5 m coordinates, the rounding of the
+    reference itself (the neglected second-order term is below 1e-16 of the 20 mm scale).
+    """
+    rng = np.random.default_rng(9)
+    nominal, pts = _cylinder_sets(rng, 48)
+    start = F.fit_cylinder(nominal)
+    calls = []
+    real = F._CylinderRows.residual
+    monkeypatch.setattr(F._CylinderRows, "residual",
+                        lambda self, s, X: calls.append(X.shape[-1]) or real(self, s, X))
+    fit = F.fit_cylinder(pts, start=start)
+    assert fit.converged.all()
+    assert not calls, "a closing residual evaluation was made"
+    ref = np.linalg.norm(np.cross(pts - fit.point[:, None, :], fit.axis[:, None, :]), axis=-1)
+    np.testing.assert_allclose(fit.residuals, ref - fit.radius[:, None], rtol=0, atol=2e-16)
+    # Without the linearisation (closing evaluation at the final state) the same residuals.
+    monkeypatch.setattr(FC, "CHORD_REACH", 0.0)
+    exact = F.fit_cylinder(pts, start=start)
+    assert calls
+    np.testing.assert_allclose(fit.residuals, exact.residuals, rtol=0, atol=2e-17)
