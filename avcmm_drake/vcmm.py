@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from avcmm_drake.exceptions import CrashError, ProbeMissError, TravelLimitError
-from avcmm_drake.machine.contact import FAR, clearance, material_distance, tip_free_travel
+from avcmm_drake.machine.contact import FAR, TipQuery, clearance, material_distance
 from avcmm_drake.program import AnglesStep, BeginFeature, EndFeature, HitStep, InspectionProgram, MoveStep
 from avcmm_drake.scenario import MAX_MEASURE_SPEED, MAX_MOVE_SPEED, Scenario, StylusConfig, check_probe_angles
 from avcmm_drake.station import CmmStation, build_station
@@ -76,6 +76,10 @@ MAX_STEP = 0.05
 # the full reach: the grazing certificate of a step is bounded by it.)
 QUERY_REACH_MIN = 2e-3
 QUERY_REACH_FACTOR = 2.0
+# ... and at most this many times the part of the path left uncertified (the query at a
+# move's end is then as cheap as the nearest one: 16 mm into the ring gauge's bore, 130 us
+# looking 16 mm, 54 us looking 2.6 mm, the rest being certified by remembered balls).
+NEED_FACTOR = 1.25
 # A tip step certified by less than this fraction of the reach is also tried with the
 # supporting planes of the convex solids near the tip (a grazing move; machine.contact).
 GRAZING_FRACTION = 0.25
@@ -179,10 +183,14 @@ class _Balls:
     ROUNDING = 16 * np.finfo(float).eps
     # up to this many balls across the path are cut and merged in plain Python
     FEW = 24
+    # with up to this many balls stored, all of cover() runs in plain Python (a fresh machine's
+    # first moves: a dozen numpy calls on tiny arrays cost more than the arithmetic)
+    SMALL = 8
 
     def __init__(self, cap: int = 256):
         self.centres = np.empty((cap, 3))
         self.radii = np.empty(cap)
+        self.rows: list = []  # (x, y, z, r) of the first SMALL slots, for the plain-Python cover
         self.cap, self.count, self.next = cap, 0, 0
         # slot of each stored centre: a replayed program queries the same points again, and
         # a repeated ball would push a distinct one out of the store
@@ -198,6 +206,8 @@ class _Balls:
         if slot is not None:
             if radius > self.radii[slot]:
                 self.radii[slot] = radius
+                if slot < len(self.rows):
+                    self.rows[slot] = (*key, float(radius))
                 self.memo.clear()
             return
         self.memo.clear()
@@ -207,6 +217,10 @@ class _Balls:
             self.slots.pop((float(old[0]), float(old[1]), float(old[2])), None)
         self.centres[slot] = key
         self.radii[slot] = radius
+        if slot < len(self.rows):
+            self.rows[slot] = (*key, float(radius))
+        elif slot == len(self.rows) and slot < self.SMALL:
+            self.rows.append((*key, float(radius)))
         self.slots[key] = slot
         self.next = (slot + 1) % self.cap
         self.count = min(self.count + 1, self.cap)
@@ -229,6 +243,8 @@ class _Balls:
         n = self.count
         if n == 0:
             return []
+        if n <= self.SMALL:
+            return self._cover_few(origin, u, length)
         d = self.centres[:n] - origin
         t = d @ u
         perp = d - np.outer(t, u)
@@ -237,21 +253,8 @@ class _Balls:
         if idx.size == 0:
             return []
         if idx.size <= self.FEW:  # the rest in plain Python: cheaper than more numpy calls
-            chords = []
-            for tk, w2k, r in zip(t[idx].tolist(), w2[idx].tolist(), self.radii[idx].tolist(), strict=True):
-                w = math.sqrt(w2k)
-                w -= self.ROUNDING * (abs(tk) + r + r * r / w)
-                if w > 0.0 and tk + w > 0.0 and tk - w < length:
-                    chords.append((tk - w, tk + w))
-            chords.sort()
-            merged: list = []
-            for lo, hi in chords:
-                if merged and lo < merged[-1][1]:
-                    if hi > merged[-1][1]:
-                        merged[-1] = (merged[-1][0], hi)
-                else:
-                    merged.append((lo, hi))
-            return merged
+            return self._merge(zip(t[idx].tolist(), w2[idx].tolist(), self.radii[idx].tolist(), strict=True),
+                               length)
         w = np.sqrt(w2[idx])
         t = t[idx]
         r = self.radii[idx]
@@ -272,6 +275,38 @@ class _Balls:
         last = np.append(first[1:] - 1, lo.size - 1)
         return list(zip(lo[first].tolist(), reach[last].tolist(), strict=True))
 
+
+    def _cover_few(self, origin, u, length: float) -> list:
+        """cover() of up to SMALL stored balls, in plain Python (the same arithmetic as numpy's)."""
+        ox, oy, oz = origin.tolist()
+        ux, uy, uz = u.tolist()
+        cut = []
+        for x, y, z, r in self.rows[:self.count]:
+            dx, dy, dz = x - ox, y - oy, z - oz
+            t = dx * ux + dy * uy + dz * uz
+            px, py, pz = dx - t * ux, dy - t * uy, dz - t * uz
+            w2 = r * r - (px * px + py * py + pz * pz)
+            if w2 > 0.0:
+                cut.append((t, w2, r))
+        return self._merge(cut, length) if cut else []
+
+    def _merge(self, cut, length: float) -> list:
+        """Merged chords of (t, w^2, r) rows: middle t along the path, half-length squared, radius."""
+        chords = []
+        for tk, w2k, r in cut:
+            w = math.sqrt(w2k)
+            w -= self.ROUNDING * (abs(tk) + r + r * r / w)
+            if w > 0.0 and tk + w > 0.0 and tk - w < length:
+                chords.append((tk - w, tk + w))
+        chords.sort()
+        merged: list = []
+        for lo, hi in chords:
+            if merged and lo < merged[-1][1]:
+                if hi > merged[-1][1]:
+                    merged[-1] = (merged[-1][0], hi)
+            else:
+                merged.append((lo, hi))
+        return merged
 
 def _covered_to(intervals: list, s: float) -> float:
     """End of the interval of ``intervals`` (merged, sorted) that contains ``s`` strictly; ``s`` if none."""
@@ -304,6 +339,10 @@ def _norm(v) -> float:
 
 def _unit(v, what: str) -> np.ndarray:
     v = np.asarray(v, dtype=float)
+    if v.shape == (3,):
+        n2 = float(v @ v)  # numpy.linalg.norm's own sum: the same unit vector to the bit
+        if 1e-24 <= n2 < math.inf:  # finite (NaN fails), not a zero vector, no overflow
+            return v / math.sqrt(n2)
     if not _finite3(v):
         raise ValueError(f"{what}={np.asarray(v).tolist()!r} must be a finite 3-vector")
     with np.errstate(over="ignore"):
@@ -414,17 +453,17 @@ class VirtualCmm:
         self._pc = st.plant_context(self._ctx)
         self._axis_joints = st.handles()["axis_joints"]
         self._axis_index = [j.position_start() for j in self._axis_joints]
-        self._positions = None  # the plant's positions as last written by _set_axes
-        # the axis readouts, kept beside the context (only _set_axes writes them there)
+        self._positions = None  # the plant's positions as last written by _write_axes
+        # the axis readouts; _set_axes changes them and _write_axes copies them into the
+        # context when something reads it (a tool-part query, the view, an angle change)
         self._q = st.axes(self._ctx)
+        self._q_pending = False  # the context's axes differ from _q
         self._pair_guess = MAX_STEP  # reach of the next pair query [m] (_pair_reach)
-        # The workpieces are fixed in M, so the tip's distance queries use a context of
-        # their own that never moves (no pose update per query); M's pose in its world:
-        self._tip_ctx_root = st.diagram.CreateDefaultContext()
-        self._tip_ctx = st.scene_graph.GetMyContextFromRoot(self._tip_ctx_root)
-        self._X_WM = st.X_WM(self._tip_ctx_root)
-        # that context never changes, so its query object is evaluated once
-        self._tip_query = self._query_port.Eval(self._tip_ctx) if st.parts else None
+        # The workpieces are fixed in M, so the tip's distance queries go to a scene graph
+        # of their contact primitives alone, anchored in M (machine.contact.TipQuery): no pose
+        # update per query, and no crash piece among the results
+        self._tip_query = TipQuery(st) if st.parts else None
+        self._tip_diagram_context = None  # _tip_ctx, made when first asked for
         self._a, self._b = st.probe_angles(self._ctx)
         self._offset = st.probe_offset(self._a, self._b)
         self.time = 0.0
@@ -449,12 +488,32 @@ class VirtualCmm:
         self._tip_balls = _Balls()
         self._emit("reset", "machine homed")
         self._log_pose()
-        self.station.publish(self._ctx)
+        self._publish()
+
+    @property
+    def _tip_ctx(self):
+        """A scene-graph context of the station whose M never moves (its pose: :attr:`_X_WM`)."""
+        if self._tip_diagram_context is None:
+            self._tip_diagram_context = self.station.diagram.CreateDefaultContext()
+        return self.station.scene_graph.GetMyContextFromRoot(self._tip_diagram_context)
+
+    @property
+    def _X_WM(self):
+        """Pose of M in the world of :attr:`_tip_ctx`."""
+        self._tip_ctx  # noqa: B018 (made if not yet)
+        return self.station.X_WM(self._tip_diagram_context)
 
     @property
     def context(self):
         """The diagram context holding the machine state (read it, do not keep it)."""
+        self._write_axes()
         return self._ctx
+
+    def _publish(self) -> None:
+        """Send the pose to the view, if there is one."""
+        if self.station.meshcat is not None:
+            self._write_axes()
+            self.station.publish(self._ctx)
 
     @property
     def axes(self) -> np.ndarray:
@@ -508,30 +567,43 @@ class VirtualCmm:
         return self.station.check_axes(q, what=what)  # raises, naming the axis
 
     def _set_axes(self, q) -> None:
-        # q is always checked against the travel before a motion starts.  One SetPositions
-        # on a kept copy of the plant's positions instead of a context write per joint; the
-        # copy is dropped whenever the head angles are written (_set_angles_raw, the swing).
+        # q is always checked against the travel before a motion starts.  Only the readouts
+        # change here: a motion whose path is certified by remembered or point queries needs
+        # no context write at all, so the context is written when it is read (_write_axes).
+        self._q = np.array(q, dtype=float)
+        self._q_pending = True
+
+    def _write_axes(self) -> None:
+        """Write the readouts into the context if they changed since it was last written."""
+        if not self._q_pending:
+            return
+        # One SetPositions on a kept copy of the plant's positions instead of a context write
+        # per joint; the copy is dropped whenever the head angles are written
+        # (_set_angles_raw, the swing).
         pos = self._positions
         if pos is None:
             pos = self._positions = self.station.plant.GetPositions(self._pc).copy()
-        pos[self._axis_index] = q
+        pos[self._axis_index] = self._q
         self.station.plant.SetPositions(self._pc, pos)
-        self._q = pos[self._axis_index]  # the readouts as written (a copy)
+        self._q_pending = False
 
     def _query(self):
+        """The scene graph's query object at the current axes and angles."""
+        self._write_axes()
         return self._query_port.Eval(self._query_ctx)
 
     def _tip_hit(self, p_M, reach: float):
         if self._tip_query is None:
             return FAR
-        return material_distance(self.station, self._tip_query, self._X_WM, p_M,
-                                 self.station.tip_radius + reach + 1e-6)
+        return self._tip_query.distance(p_M, self.station.tip_radius + reach + 1e-6)
 
     # -- motion -------------------------------------------------------------------------
-    def _pair_reach(self, remaining: float) -> float:
+    def _pair_reach(self, remaining: float, need: float = math.inf) -> float:
         """How far [m] the next pair query looks: the rest of the path, at most MAX_STEP and
-        at most a few times the last clearance found (see QUERY_REACH_MIN)."""
-        return min(remaining, self._pair_guess)
+        at most a few times the last clearance found (see QUERY_REACH_MIN), and at most
+        NEED_FACTOR times ``need``, the part of the path no certificate covers yet (but at
+        least QUERY_REACH_MIN: nearer than that a query costs the same whatever its reach)."""
+        return min(remaining, self._pair_guess, max(QUERY_REACH_MIN, NEED_FACTOR * need))
 
     def _pair_clearance(self, q, reach: float):
         """Tool-to-part clearance with the axes at ``q``; remembered as a certificate."""
@@ -562,7 +634,7 @@ class VirtualCmm:
         if self._tip_query is None:
             return reach
         r = self.station.tip_radius
-        return tip_free_travel(self.station, self._tip_query, self._X_WM, p_M, u, r, r + reach + 1e-6)
+        return self._tip_query.free_travel(p_M, u, r, r + reach + 1e-6)
 
     def _pair_store(self) -> "_Balls":
         store = self._pair_balls.get((self._a, self._b))
@@ -612,7 +684,10 @@ class VirtualCmm:
         tip_back = tip_back if length - tip_back > enough_end else math.inf
         if kind != "search":  # a search looks for the first contact up to and including its end
             if pair_back == math.inf:
-                cl, c = self._pair_clearance(q1, self._pair_reach(length) + 1e-6)
+                # it need look no further than the remembered chords leave uncertified (a little
+                # more, so the two overlap): a pair query costs more the farther it looks
+                need = length - _covered_to(pair_cover, 0.0)
+                cl, c = self._pair_clearance(q1, self._pair_reach(length, need) + 1e-6)
                 if cl.distance > CRASH_TOLERANCE:
                     pair_back = length - c
             if tip_back == math.inf:
@@ -635,7 +710,7 @@ class VirtualCmm:
                     pair_front = known
             if s >= pair_front and s < pair_back:
                 q = q0 + u * s
-                cl, c = self._pair_clearance(q, self._pair_reach(length - s) + 1e-6)
+                cl, c = self._pair_clearance(q, self._pair_reach(length - s, pair_back - s) + 1e-6)
                 if cl.distance <= CRASH_TOLERANCE:
                     s_stop = max(s_safe, s - STOP_BACKOFF)
                     if s_stop > s_safe:
@@ -710,7 +785,7 @@ class VirtualCmm:
         self._set_axes(q)
         self.time += travelled / speed
         self._log_pose()
-        self.station.publish(self._ctx)
+        self._publish()
 
     def _crash(self, body_a, body_b, geom_a, geom_b) -> CrashError:
         err = CrashError(body_a, body_b, self.axes, geometry_a=geom_a, geometry_b=geom_b)
@@ -758,7 +833,7 @@ class VirtualCmm:
         self._travel(q1, speed, "move")
         self.program.steps.append(MoveStep(target=[float(v) for v in p_M]))
         self._emit("move", f"at tip {np.round(self.tip_center * 1000, 3).tolist()} mm")
-        self.station.publish(self._ctx)
+        self._publish()
 
     @staticmethod
     def _speed(value, default, maximum, name):
@@ -814,7 +889,7 @@ class VirtualCmm:
         if found is None:
             err = ProbeMissError(point, n, distances["search"])
             self._emit("miss", str(err))
-            self.station.publish(self._ctx)
+            self._publish()
             raise err
         tip, hit, tip_prev = found  # tip: the actual tip centre at contact
         # eq 4.38-4.39: from the last position before contact to the contact; both lie on
@@ -833,7 +908,7 @@ class VirtualCmm:
         self._travel(q_back, self.move_speed, "leave", leave_normal=hit.normal_M, start_hit=(tip, hit))
         self.program.steps.append(HitStep(point=[float(v) for v in point], normal=[float(v) for v in n],
                                           **distances))
-        self.station.publish(self._ctx)
+        self._publish()
         return contact
 
     def _measure(self, contact: Contact) -> Contact:
@@ -900,7 +975,7 @@ class VirtualCmm:
             self._log_pose()
         self.program.steps.append(AnglesStep(a_deg=a1, b_deg=b1))
         self._emit("angles", f"A={a1:g} B={b1:g}")
-        self.station.publish(self._ctx)
+        self._publish()
 
     def _set_angles_raw(self, a, b) -> None:
         st = self.station

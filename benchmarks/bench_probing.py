@@ -136,6 +136,31 @@ class FixedStepCmm:
         return out
 
 
+def cold_queries(station, program, hits, centre) -> tuple[float, float]:
+    """Median tool-part and tip distance queries per cold hit (counted on the machine's query calls)."""
+    pairs, tips = [], []
+    for i in range(8):
+        fresh = VirtualCmm(station)
+        fresh.move_to(program.steps[1].target)
+        fresh.move_to(centre)
+        count = {"pair": 0, "tip": 0}
+
+        def counted(f, key, count=count):
+            def g(*args):
+                count[key] += 1
+                return f(*args)
+            return g
+
+        fresh._query = counted(fresh._query, "pair")
+        tq = fresh._tip_query
+        tq.distance, tq.free_travel = counted(tq.distance, "tip"), counted(tq.free_travel, "tip")
+        h = hits[i % 4]
+        fresh.probe(h.point, h.normal, h.approach, h.search, h.retract)
+        pairs.append(count["pair"])
+        tips.append(count["tip"])
+    return statistics.median(pairs), statistics.median(tips)
+
+
 def main() -> None:
     scenario = ring_scenario(1)
     station = build_station(scenario)
@@ -177,6 +202,7 @@ def main() -> None:
             ref_steps.append(ref.steps)
     h = hits[(HITS - 1) % 4]
     err = float(np.linalg.norm(c.surface_point - np.array(h.point)))
+    pair_q, tip_q = cold_queries(station, program, hits, centre)
     h = hits[(REFERENCE_HITS - 1) % 4]
     exact_tip = np.array(h.point) + station.tip_radius * np.array(h.normal)
     ref_err = float(np.linalg.norm(found - exact_tip))
@@ -186,7 +212,8 @@ def main() -> None:
     print(f"  VirtualCmm.probe         median {med * 1e3:8.3f} ms   (target <= 0.5 ms)   "
           f"contact error {err:.1e} m")
     print(f"  the same, cold machine   median {statistics.median(cold) * 1e3:8.3f} ms   "
-          f"(no remembered clearance balls; {COLD_HITS} hits)")
+          f"(no remembered clearance balls; {COLD_HITS} hits; {pair_q:.0f} tool-part + {tip_q:.0f} tip "
+          "queries/hit)")
     print(f"  fixed steps 1/0.01 mm    median {ref_med * 1e3:8.3f} ms   "
           f"({statistics.median(ref_steps):.0f} queries/hit)   contact error {ref_err:.1e} m")
     print(f"  ratio {ref_med / med:8.1f}x")

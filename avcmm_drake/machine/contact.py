@@ -26,11 +26,13 @@ so the distance query can use any context (its M pose maps points to world).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-__all__ = ["SurfaceHit", "Clearance", "material_distance", "tip_free_travel", "clearance", "geometry_label"]
+__all__ = ["SurfaceHit", "Clearance", "TipQuery", "material_distance", "tip_free_travel", "clearance",
+           "geometry_label"]
 
 
 @dataclass(frozen=True)
@@ -52,13 +54,42 @@ class SurfaceHit:
 
 @dataclass(frozen=True)
 class Clearance:
-    """Smallest tool-to-part distance [m] and the pair, or distance = inf if none within range."""
+    """Smallest tool-to-part distance [m] and the pair, or distance = inf if none within range.
+
+    The pair's names (``tool_geometry``, ``part_geometry``, ``tool_body``, ``part_body``;
+    "" when none is within range) are looked up from the scene graph's inspector when first
+    read: the engine reads them only to name a crash, and the look-up costs more than many
+    of its queries.
+    """
 
     distance: float
-    tool_geometry: str = ""
-    part_geometry: str = ""
-    tool_body: str = ""
-    part_body: str = ""
+    tool_id: object = None  # GeometryId of the tool-side geometry of the closest pair
+    part_id: object = None  # GeometryId of the part-side one
+    station: object = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def _labels(self) -> tuple[str, str, str, str]:
+        if self.tool_id is None:
+            return "", "", "", ""
+        tool_body, tool_geom = geometry_label(self.station, self.tool_id)
+        part_body, part_geom = geometry_label(self.station, self.part_id)
+        return tool_geom, part_geom, tool_body, part_body
+
+    @property
+    def tool_geometry(self) -> str:
+        return self._labels[0]
+
+    @property
+    def part_geometry(self) -> str:
+        return self._labels[1]
+
+    @property
+    def tool_body(self) -> str:
+        return self._labels[2]
+
+    @property
+    def part_body(self) -> str:
+        return self._labels[3]
 
 
 FAR = SurfaceHit(math.inf, np.full(3, np.nan), np.full(3, np.nan), "", "")
@@ -88,16 +119,88 @@ def _pose_arrays(h, X_WM):
     return R, p
 
 
-def _contact_pose(h, gid):
-    """(R_MG, p_MG) of a contact primitive as numpy arrays (cached in the station's handles)."""
-    table = h.get("_X_MG_arrays")
+def _is_convex(shape) -> bool:
+    from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+
+    return isinstance(shape, (Box, Capsule, Cylinder, Ellipsoid, Sphere))
+
+
+def _primitive(h, gid):
+    """One contact primitive's entry: (part index, is void, part name, name, R_MG, p_MG, convex)."""
+    part, is_void = h["contact_kind"][gid]
+    X = h["X_MG"][gid]
+    return (part, is_void, h["part_names"][part], h["contact_names"][gid], X.rotation().matrix(),
+            X.translation(), _is_convex(h["inspector"].GetShape(gid)))
+
+
+def _primitives(h) -> dict:
+    """Entries of the station's contact primitives by their GeometryId (built once, cached in ``h``)."""
+    table = h.get("_contact_primitives")
     if table is None:
-        table = h["_X_MG_arrays"] = {}
-    pose = table.get(gid)
-    if pose is None:
-        X = h["X_MG"][gid]
-        pose = table[gid] = (X.rotation().matrix(), X.translation())
-    return pose
+        table = h["_contact_primitives"] = {gid: _primitive(h, gid) for gid in h["contact_kind"]}
+    return table
+
+
+def _nearest_material(results, table, p_M, R_MQ) -> SurfaceHit:
+    """The SurfaceHit of a point from its ``ComputeSignedDistanceToPoint`` results.
+
+    ``table`` maps a result's geometry id to its primitive entry (:func:`_primitive`); other
+    geometries are skipped.  ``R_MQ`` rotates the query's frame into M (None: it is M).
+    """
+    solids: dict = {}
+    voids: dict = {}
+    for r in results:
+        e = table.get(r.id_G)
+        if e is None:
+            continue
+        part = e[0]
+        side = voids if e[1] else solids
+        d = r.distance
+        known = side.get(part)
+        if known is None or d < known[0]:
+            side[part] = (d, r, e)
+    best = None
+    for part, (d_solid, r_solid, e_solid) in solids.items():
+        void = voids.get(part)
+        edge = _edge(d_solid, r_solid, void) if void is not None else None
+        if edge is not None:
+            cand = (edge[0], edge, (e_solid, void[2]), 0.0)
+        elif void is not None and -void[0] > d_solid:
+            cand = (-void[0], void[1], void[2], -1.0)
+        else:
+            cand = (d_solid, r_solid, e_solid, 1.0)
+        if best is None or cand[0] < best[0]:
+            best = cand
+    if best is None:
+        return FAR
+    d, r, e, sign = best
+    if sign == 0.0:  # on the rim's edge: point and normal from the edge distance
+        e_solid, e_void = e
+        normal_M = r[1] if R_MQ is None else R_MQ @ r[1]
+        return SurfaceHit(float(d), p_M - d * normal_M, normal_M, e_solid[2], f"{e_solid[3]}/{e_void[3]}")
+    normal_M = np.asarray(r.grad_W) if R_MQ is None else R_MQ @ r.grad_W
+    if sign < 0.0:
+        normal_M = -normal_M
+    return SurfaceHit(float(d), e[4] @ r.p_GN + e[5], normal_M, e[2], e[3])
+
+
+def _free_travel(results, table, u_Q, radius: float, threshold: float) -> float:
+    """tip_free_travel from a point's ``ComputeSignedDistanceToPoint`` results (``u_Q``: in their frame)."""
+    free = threshold - radius
+    for r in results:
+        e = table.get(r.id_G)
+        if e is None or e[1]:  # not a contact primitive, or a void
+            continue
+        d = r.distance
+        if d <= radius:
+            return 0.0
+        if e[6]:
+            closing = -float(np.asarray(r.grad_W) @ u_Q)  # rate at which the ball nears the plane
+            if closing > 0.0:
+                free = min(free, (d - radius) / closing)
+        else:
+            free = min(free, d - radius)
+    return max(free, 0.0)
 
 
 def material_distance(station, query_object, X_WM, p_M, threshold: float) -> SurfaceHit:
@@ -108,45 +211,8 @@ def material_distance(station, query_object, X_WM, p_M, threshold: float) -> Sur
     h = station.handles()
     p_M = np.asarray(p_M, dtype=float)
     R_WM, p_WM = _pose_arrays(h, X_WM)
-    p_W = R_WM @ p_M + p_WM
-    kinds = h["contact_kind"]
-    solids: dict = {}
-    voids: dict = {}
-    for r in query_object.ComputeSignedDistanceToPoint(p_W, threshold):
-        gid = r.id_G
-        kind = kinds.get(gid)
-        if kind is None:
-            continue
-        part, is_void = kind
-        table = voids if is_void else solids
-        d = r.distance
-        if part not in table or d < table[part][0]:
-            table[part] = (d, r, gid)
-    best = None
-    for part, (d_solid, r_solid, g_solid) in solids.items():
-        void = voids.get(part)
-        edge = _edge(d_solid, r_solid, void) if void is not None else None
-        if edge is not None:
-            cand = (edge[0], edge, (g_solid, void[2]), 0.0, part)
-        elif void is not None and -void[0] > d_solid:
-            cand = (-void[0], void[1], void[2], -1.0, part)
-        else:
-            cand = (d_solid, r_solid, g_solid, 1.0, part)
-        if best is None or cand[0] < best[0]:
-            best = cand
-    if best is None:
-        return FAR
-    d, r, gid, sign, part = best
-    if sign == 0.0:  # on the rim's edge: point and normal from the edge distance
-        g_solid, g_void = gid
-        normal_M = h["R_MW"] @ r[1]
-        return SurfaceHit(float(d), p_M - d * normal_M, normal_M, h["part_names"][part],
-                          f"{h['contact_names'][g_solid]}/{h['contact_names'][g_void]}")
-    R_MG, p_MG = _contact_pose(h, gid)
-    normal_M = h["R_MW"] @ r.grad_W
-    if sign < 0.0:
-        normal_M = -normal_M
-    return SurfaceHit(float(d), R_MG @ r.p_GN + p_MG, normal_M, h["part_names"][part], h["contact_names"][gid])
+    results = query_object.ComputeSignedDistanceToPoint(R_WM @ p_M + p_WM, threshold)
+    return _nearest_material(results, _primitives(h), p_M, h["R_MW"])
 
 
 def tip_free_travel(station, query_object, X_WM, p_M, u_M, radius: float, threshold: float) -> float:
@@ -163,32 +229,68 @@ def tip_free_travel(station, query_object, X_WM, p_M, u_M, radius: float, thresh
     touches a solid (then only the caller's distance certificate applies).
     """
     h = station.handles()
-    convex = h.setdefault("convex_contact_solids", {})
-    kinds = h["contact_kind"]
     R_WM, p_WM = _pose_arrays(h, X_WM)
     p_W = R_WM @ np.asarray(p_M, dtype=float) + p_WM
     u_W = R_WM @ np.asarray(u_M, dtype=float)
-    free = threshold - radius
-    for r in query_object.ComputeSignedDistanceToPoint(p_W, threshold):
-        kind = kinds.get(r.id_G)
-        if kind is None or kind[1]:  # not a contact primitive, or a void
-            continue
-        d = r.distance
-        if d <= radius:
-            return 0.0
-        is_convex = convex.get(r.id_G)
-        if is_convex is None:
-            from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+    return _free_travel(query_object.ComputeSignedDistanceToPoint(p_W, threshold), _primitives(h), u_W,
+                        radius, threshold)
 
-            is_convex = convex[r.id_G] = isinstance(h["inspector"].GetShape(r.id_G),
-                                                    (Box, Capsule, Cylinder, Ellipsoid, Sphere))  # fmt: skip
-        if is_convex:
-            closing = -float(np.asarray(r.grad_W) @ u_W)  # rate at which the ball nears the plane
-            if closing > 0.0:
-                free = min(free, (d - radius) / closing)
-        else:
-            free = min(free, d - radius)
-    return max(free, 0.0)
+
+class TipQuery:
+    """The tip's point queries (:func:`material_distance`, :func:`tip_free_travel`) on the contact primitives alone.
+
+    The station's scene graph answers a point query with every geometry within reach, the
+    crash pieces too, which the engine then skips one by one; here the workpieces' contact
+    primitives are registered again, anchored at their poses in M, in a scene graph of their
+    own (the same shapes), so a query sees only them and needs no change of frame.  The
+    results are the station's queries' to rounding (~1e-17 m).  The scene graph is built
+    once per station; each TipQuery has its own context of it.
+
+    Parameters
+    ----------
+    station : the CmmStation whose workpieces' contact primitives are queried.
+
+    Examples
+    --------
+    >>> from avcmm_drake import build_station, load_scenario
+    >>> st = build_station(load_scenario("examples/scenarios/fn503_ring_gauge.yaml"))
+    >>> hit = TipQuery(st).distance([0.25, 0.15, 0.0145], 0.05)  # the ring's axis, 19.07 mm from the bore
+    >>> round(hit.distance * 1e3, 6), hit.geometry
+    (19.068675, 'contact_void_bore')
+    """
+
+    def __init__(self, station):
+        h = station.handles()
+        scene = h.get("_tip_scene")
+        if scene is None:
+            scene = h["_tip_scene"] = _tip_scene(h)
+        self._scene_graph, self._table = scene
+        self._context = self._scene_graph.CreateDefaultContext()
+        self._query = self._scene_graph.get_query_output_port().Eval(self._context)
+
+    def distance(self, p_M, threshold: float) -> SurfaceHit:
+        """:func:`material_distance` of ``p_M`` (M, m) within ``threshold`` [m]."""
+        p_M = np.asarray(p_M, dtype=float)
+        return _nearest_material(self._query.ComputeSignedDistanceToPoint(p_M, threshold), self._table, p_M, None)
+
+    def free_travel(self, p_M, u_M, radius: float, threshold: float) -> float:
+        """:func:`tip_free_travel` of a ball of ``radius`` at ``p_M`` along the unit ``u_M`` [m]."""
+        results = self._query.ComputeSignedDistanceToPoint(np.asarray(p_M, dtype=float), threshold)
+        return _free_travel(results, self._table, np.asarray(u_M, dtype=float), radius, threshold)
+
+
+def _tip_scene(h):
+    """(SceneGraph of the contact primitives anchored in M, their entries by its geometry ids)."""
+    from pydrake.geometry import GeometryInstance, ProximityProperties, SceneGraph
+
+    scene_graph = SceneGraph()
+    source = scene_graph.RegisterSource("contact_primitives")
+    table = {}
+    for k, gid in enumerate(h["contact_kind"]):
+        instance = GeometryInstance(h["X_MG"][gid], h["inspector"].GetShape(gid), f"contact_{k}")
+        instance.set_proximity_properties(ProximityProperties())
+        table[scene_graph.RegisterAnchoredGeometry(source, instance)] = _primitive(h, gid)
+    return scene_graph, table
 
 
 def _edge(a, r_solid, void):
@@ -222,9 +324,15 @@ def clearance(station, query_object, max_distance: float) -> Clearance:
     pairs = query_object.ComputeSignedDistancePairwiseClosestPoints(max_distance)
     if not pairs:
         return Clearance(math.inf)
-    closest = min(pairs, key=lambda p: p.distance)
-    tool_ids = station.handles()["tool_id_set"]
-    a, b = (closest.id_A, closest.id_B) if closest.id_A in tool_ids else (closest.id_B, closest.id_A)
-    tool_body, tool_geom = geometry_label(station, a)
-    part_body, part_geom = geometry_label(station, b)
-    return Clearance(float(closest.distance), tool_geom, part_geom, tool_body, part_body)
+    if len(pairs) == 1:
+        closest = pairs[0]
+        d = closest.distance
+    else:
+        distances = [p.distance for p in pairs]
+        d = min(distances)
+        closest = pairs[distances.index(d)]  # the first of equals, as min(pairs, key=...) picks
+    a = closest.id_A
+    b = closest.id_B
+    if a not in station.handles()["tool_id_set"]:
+        a, b = b, a
+    return Clearance(float(d), a, b, station)
