@@ -180,7 +180,7 @@ class _Balls:
     # |t| + r + r^2 / w for a chord of half-length w whose middle is t along the path): the
     # square root could otherwise place an end a little beyond the ball (~1e-17 m, more for a
     # nearly tangent chord).
-    ROUNDING = 16 * np.finfo(float).eps
+    ROUNDING = 16 * float(np.finfo(float).eps)  # a Python float: numpy scalars would leak into the loop
     # up to this many balls across the path are cut and merged in plain Python
     FEW = 24
     # with up to this many balls stored, all of cover() runs in plain Python (a fresh machine's
@@ -339,9 +339,9 @@ def _norm(v) -> float:
 
 def _unit(v, what: str) -> np.ndarray:
     v = np.asarray(v, dtype=float)
-    if v.shape == (3,):
+    if v.shape == (3,) and 1e-100 < max(map(abs, v.tolist())) < 1e100:  # (NaN fails) no overflow
         n2 = float(v @ v)  # numpy.linalg.norm's own sum: the same unit vector to the bit
-        if 1e-24 <= n2 < math.inf:  # finite (NaN fails), not a zero vector, no overflow
+        if n2 >= 1e-24:  # not a zero vector
             return v / math.sqrt(n2)
     if not _finite3(v):
         raise ValueError(f"{what}={np.asarray(v).tolist()!r} must be a finite 3-vector")
