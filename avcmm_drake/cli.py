@@ -596,6 +596,10 @@ def add_study_ring(p: argparse.ArgumentParser) -> None:
                    help="worker processes of a local Dask cluster, one task per setup (default 1: no cluster); "
                         "the same numbers for any N")
     p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--method", choices=("reuse", "repeat"), default="reuse",
+                   help="Monte Carlo method of the prediction, budget and sensitivity rows: reuse (the recorded "
+                        "contacts perturbed, default) or repeat (batched repeat method: every trial touches the "
+                        "sphere and the bore with its own machine)")
 
 
 def cmd_study_ring(args) -> dict:
@@ -612,7 +616,7 @@ def cmd_study_ring(args) -> dict:
     with outputs.atomic_folder(args.output, force=args.force) as tmp:
         summary = run_ring_gauge_study(tmp, quick=args.quick, seed=args.seed, parametric=args.parametric,
                                        correlation=args.correlation, model=args.model,
-                                       workers=args.workers, scheduler=args.scheduler,
+                                       workers=args.workers, scheduler=args.scheduler, method=args.method,
                                        sensitivity=not (args.quick or args.no_sensitivity), log=progress, **kw)
     say((args.output / "summary.md").read_text())
     return {"command": "study ring-gauge", "output": str(args.output), **summary}

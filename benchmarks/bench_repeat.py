@@ -10,8 +10,10 @@ on the exact primitives for a chunk of trials at once.  Targets (issue 16): >= 1
 repeat method, >= 4x the bare replays, >= 10^4 trials/s on the 4-point ring; the repeat-method ring
 study (20 setups, adaptive) in <= 10 minutes on 2 cores.  Prints figures; asserts nothing.
 
-``python benchmarks/bench_repeat.py --study`` also runs the 20-setup ring study with the batched
-repeat method (qualification on the 25.4 mm sphere, 5-point pattern at 0°, adaptive n_dig = 1).
+``python benchmarks/bench_repeat.py --study [--workers N] [--repeat-only]`` also runs the ring study
+itself (``run_ring_gauge_study``, its default run: 20 setups, the qualification alternatives, adaptive
+n_dig = 1, budget and sensitivity rows) by the batched repeat method and, as the reference in the same
+run, by the reuse method; it prints wall and CPU time, the load, and both runs' figures side by side.
 """
 
 import sys
@@ -70,27 +72,44 @@ def rates(qualified: bool):
           f"({BATCHED_TRIALS} trials)")
 
 
-def study():
-    """The 20 setups of the ring study (thesis Table 6.3) by the batched repeat method, adaptive."""
-    t_all = time.perf_counter()
-    for setup in range(1, 21):
-        t0 = time.perf_counter()
-        cmm, program, batch, meas, model, q = ring(setup, qualified=True)
-        run = repeat_runner(cmm, program, model, "bore", q)
-        r = estimate_uncertainty(batch, method="repeat", n_dig=1, repeat=run, error_model=model, measurand=meas,
-                                 seed=[7, setup], qualification=q.monte_carlo)
-        print(f"  setup {setup:2d}: D = {r.y[0] * 1e3:.5f} mm  u = {r.u[0] * 1e6:.3f} µm  {r.trials:7d} trials  "
-              f"{'stable' if r.stable else 'NOT stable'}  {r.settings['engine_trials']} engine trials  "
-              f"{time.perf_counter() - t0:6.1f} s", flush=True)
-    print(f"repeat-method ring study, 20 setups, adaptive n_dig = 1: {time.perf_counter() - t_all:.0f} s "
-          "(target <= 600 s on 2 cores)")
+def study(workers: int = 1, methods=("repeat", "reuse")):
+    """The ring study itself (``run_ring_gauge_study``, the default run: 20 setups, adaptive n_dig = 1,
+    budget and sensitivity rows) by each method, in the same run; the reuse run is the reference."""
+    import os
+    import tempfile
+
+    from avcmm_drake.studies.ring_gauge import run_ring_gauge_study
+
+    rows = []
+    for method in methods:
+        with tempfile.TemporaryDirectory() as out:
+            load = os.getloadavg()[0]
+            t0, c0 = time.perf_counter(), time.process_time()
+            s = run_ring_gauge_study(out, method=method, workers=workers, log=lambda m: None)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        o = s["ours"]
+        rows.append((method, wall, cpu, load, s))
+        print(f"ring study, {method:6s} method, {workers} worker(s): {wall:6.0f} s wall, {cpu:6.0f} s CPU in this "
+              f"process (load {load:.1f} at the start); {o['plausible_means']}/{o['setups']} means, "
+              f"{o['plausible_values']}/{o['values']} values plausible; spread {s['spread_um']['predicted']:.2f} µm, "
+              f"r = {s['correlation']['pearson_r']:.2f}, U {s['U_um']['min']:.2f}-{s['U_um']['max']:.2f} µm, "
+              f"trials {sum(r['trials'] for r in s['sensitivity'][:1])}, engine trials "
+              f"{s['settings']['engine_trials']}", flush=True)
+    if len(rows) == 2:
+        a, b = rows[0][4], rows[1][4]
+        dy = [(x["predicted_mm"] - y["predicted_mm"]) * 1e3 for x, y in zip(a["setups"], b["setups"], strict=True)]
+        du = [x["u_um"] / y["u_um"] - 1 for x, y in zip(a["setups"], b["setups"], strict=True)]
+        print(f"  {rows[0][0]} - {rows[1][0]} per setup: mean {min(dy):+.3f} to {max(dy):+.3f} µm, "
+              f"u {100 * min(du):+.1f} to {100 * max(du):+.1f} %; time ratio {rows[0][1] / rows[1][1]:.2f} "
+              f"(target: the repeat study <= 600 s on 2 cores)")
 
 
 def main():
     rates(qualified=False)
     rates(qualified=True)
     if "--study" in sys.argv:
-        study()
+        workers = int(sys.argv[sys.argv.index("--workers") + 1]) if "--workers" in sys.argv else 1
+        study(workers, ("repeat",) if "--repeat-only" in sys.argv else ("repeat", "reuse"))
 
 
 if __name__ == "__main__":

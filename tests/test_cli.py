@@ -188,10 +188,11 @@ def test_uncertainty_repeat_method_and_without_errors():
 def test_study_commands(tmp_path):
     # the command's wiring on two setups; all 20 (the pinned headline) run in tests/studies/test_ring_gauge_study.py
     r = avcmm("study", "ring-gauge", "--output", tmp_path / "ring", "--quick", "--correlation", "independent",
-              "--setups", "1", "16", "--json")
+              "--setups", "1", "16", "--method", "repeat", "--json")
     out = json.loads(r.stdout)
     assert out["ours"]["setups"] == 2 and (tmp_path / "ring" / "table_6_6.md").exists()
     assert out["settings"]["errors"]["correlation"] == "independent"
+    assert out["settings"]["method"] == "repeat" and [s["engine_trials"] for s in out["setups"]] == [0, 0]
     assert "independent errors" in (tmp_path / "ring" / "summary.md").read_text()
     r = avcmm("study", "sphere-timing", "--output", tmp_path / "sphere", "--quick", "--points", "5", "--json")
     assert json.loads(r.stdout)["rows"][0]["points"] == 5

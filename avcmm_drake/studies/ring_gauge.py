@@ -6,7 +6,8 @@ and angles (6.3: "the probe was calibrated and recalibrated using the reference
 sphere whenever the stylus was changed or the angles of the probe were changed"),
 runs the 4-point program of Fig 6.6 through the probing engine in each
 (collision-checked), evaluates the bore diameter's uncertainty by adaptive Monte
-Carlo (JCGM 101 7.9, n_dig = 1, p = 0.95, reuse method) with the FN503/TP2 error
+Carlo (JCGM 101 7.9, n_dig = 1, p = 0.95; the reuse method by default, the batched
+repeat method with ``method="repeat"``) with the FN503/TP2 error
 model of ``errormaps/`` -- every trial re-simulating the qualification with its
 own errors and a draw of the sphere's calibrated diameter -- and applies the
 thesis's analysis (Appendix B ``cmp``) to the 600 measured values of Appendix A.
@@ -35,8 +36,13 @@ published kinematic-seat mechanism (Estler et al. 1996).
 
 ``workers``/``scheduler`` run one task per setup on Dask (:mod:`avcmm_drake.distributed`);
 each task builds its own Drake station and uses the setup's streams ``[seed, setup]``
-(Monte Carlo) and ``[seed, setup, 1]`` (budget), so 1 and N workers give the same
-numbers bit for bit.  It writes to ``output``:
+(Monte Carlo: the main run and each sensitivity row) and ``[seed, setup, 1]`` (budget;
+its j-th contributor ``[seed, setup, 1, j]``), whatever the method, so 1 and N workers
+give the same numbers bit for bit.  With ``method="repeat"`` each trial touches the
+sphere once per distinct qualification alternative and then the bore, where that
+trial's erroneous machine meets them (:func:`~avcmm_drake.estimate.repeat_runner`);
+the count of trials a certificate sent back through the engine comes back with each
+setup's task (``engine_trials``, also on Dask).  It writes to ``output``:
 
 * ``predictions.csv``: per setup the predicted mean, u, U = 2u, coverage intervals;
 * ``table_6_5.csv/.md`` and ``table_6_6.csv/.md``: the layouts of Tables 6.5 and
@@ -68,7 +74,7 @@ from pathlib import Path
 import numpy as np
 
 from avcmm_drake.distributed import map_tasks, open_executor
-from avcmm_drake.estimate import CircleMeasurand, estimate_uncertainty, uncertainty_budget
+from avcmm_drake.estimate import CircleMeasurand, estimate_uncertainty, repeat_runner, uncertainty_budget
 from avcmm_drake.metrology.errors.config import ErrorModelConfig, ThermalConfig
 from avcmm_drake.metrology.errors.model import build_error_model
 from avcmm_drake.metrology.errors.random_error import repeatability_sigma
@@ -123,6 +129,9 @@ QUALIFICATION_SOURCES = (
     "in approximately 25 probing points' (aukom.info): the 25-point row of the sensitivity table",
 )
 MODELS = ("default", "spec")
+#: Monte Carlo methods of the study's figures (``repeat``: the batched repeat method; the per-trial engine,
+#: ``repeat-engine``, would take hours for 20 adaptive setups).
+STUDY_METHODS = ("reuse", "repeat")
 
 
 def study_error_config(*, parametric: bool = False, correlation: str = "per_machine") -> ErrorModelConfig:
@@ -184,7 +193,9 @@ class SetupPrediction:
 
     ``qualification``: the alternatives ``(pattern, start longitude [deg], side latitude [deg])``
     the trials drew from (equally likely); ``tip_radius``: the effective tip radius of the first
-    alternative on the errors of the scenario's session.
+    alternative on the errors of the scenario's session; ``method``: the Monte Carlo method of
+    ``y``/``u`` (:data:`~avcmm_drake.estimate.METHODS`); ``engine_trials``: trials of the batched
+    repeat method that a certificate sent back through the engine (None for reuse).
     """
 
     setup: int
@@ -201,16 +212,19 @@ class SetupPrediction:
     qualification: tuple = (("5", 0.0, 0.0),)
     tip_radius: float = 0.0
     budget: dict | None = None
+    method: str = "reuse"
+    engine_trials: int | None = None
 
 
 @dataclass(frozen=True)
 class _SetupRun:
-    """One setup on the virtual FN503: machine, the bore's true contacts, measurand and error model."""
+    """One setup on the virtual FN503: machine, its program, the bore's true contacts, measurand and error model."""
 
     cmm: object
     batch: object
     measurand: CircleMeasurand
     model: object
+    program: object = None
 
 
 def spec_error_config() -> ErrorModelConfig:
@@ -237,13 +251,14 @@ def _setup_run(setup, *, config, error_model=None) -> _SetupRun:
     scenario.errors = copy.deepcopy(config)
     # With a sampled (spec) model the engine records the true contacts; the model is applied to them.
     cmm = VirtualCmm(scenario if error_model is None else nominal_scenario(scenario))
-    run = cmm.replay(ring_program(scenario))
+    program = ring_program(scenario)
+    run = cmm.replay(program)
     batch = contact_batch(run.features["bore"], cmm.station)
     X_MR = scenario.workpieces[0].pose.GetDeterministicValue()
     measurand = CircleMeasurand(normal=X_MR.rotation().matrix()[:, 2], plane_point=batch.tip_center[0],
                                 tip_radius=scenario.stylus.tip_diameter / 2, inner=True)
     model = build_error_model(scenario.errors, scenario.cmm.type) if error_model is None else error_model
-    return _SetupRun(cmm, batch, measurand, model)
+    return _SetupRun(cmm, batch, measurand, model, program)
 
 
 def _check_alternatives(value, name="qualification") -> tuple:
@@ -263,9 +278,14 @@ def _check_alternatives(value, name="qualification") -> tuple:
 
 
 def _predict(setup, run: _SetupRun, *, alternatives, seed, n_dig, p, trials, budget_trials=0,
-             progress=None, cache: dict | None = None) -> tuple[SetupPrediction, float]:
+             progress=None, cache: dict | None = None, method: str = "reuse",
+             budget_method: str | None = None) -> tuple[SetupPrediction, float]:
     """The setup's prediction with the qualification ``alternatives``; ``cache``: qualifications of
-    this setup's machine already made, by alternative (a qualification is one engine run)."""
+    this setup's machine already made, by alternative (a qualification is one engine run).
+
+    ``method`` makes ``y``/``u`` (reuse, or the batched repeat method: each trial touches the sphere
+    once per distinct alternative and the bore with its own machine), ``budget_method`` the budget
+    (default ``method``); the repeat budget shares the main run's engine and nominal run."""
     t0 = time.perf_counter()
     done: dict = {} if cache is None else cache
     for alt in alternatives:  # a repeated alternative weighs more; it is qualified once
@@ -274,19 +294,26 @@ def _predict(setup, run: _SetupRun, *, alternatives, seed, n_dig, p, trials, bud
             done[alt] = run.cmm.qualify(pt, start_longitude_deg=st, level_deg=lv)
     qs = [done[alt] for alt in alternatives]
     qual = qs[0].monte_carlo if len(qs) == 1 else tuple(q.monte_carlo for q in qs)
+    budget_method = method if budget_method is None else budget_method
+    runner = None
+    if "repeat" in (method, budget_method):
+        runner = repeat_runner(run.cmm, run.program, run.model, "bore", qs)
     result = estimate_uncertainty(run.batch, error_model=run.model, measurand=run.measurand, p=p, n_dig=n_dig,
-                                  trials=trials, seed=[seed, setup.setup], progress=progress, qualification=qual)
+                                  trials=trials, seed=[seed, setup.setup], progress=progress, qualification=qual,
+                                  method=method, repeat=None if method == "reuse" else runner)
     budget = None
     if budget_trials:
         budget = uncertainty_budget(run.batch, error_model=run.model, measurand=run.measurand, trials=budget_trials,
-                                    seed=[seed, setup.setup, 1], qualification=qual).to_dict()
+                                    seed=[seed, setup.setup, 1], qualification=qual, method=budget_method,
+                                    repeat=None if budget_method == "reuse" else runner).to_dict()
     seconds = time.perf_counter() - t0
     return SetupPrediction(
         setup=setup.setup, y=float(result.y[0]), u=float(result.u[0]), U=float(2 * result.u[0]),
         low=float(result.interval[0, 0]), high=float(result.interval[0, 1]),
         shortest_low=float(result.shortest_interval[0, 0]), shortest_high=float(result.shortest_interval[0, 1]),
         trials=int(result.trials), stable=bool(result.stable), seconds=seconds, qualification=tuple(alternatives),
-        tip_radius=qs[0].tip_radius, budget=budget,
+        tip_radius=qs[0].tip_radius, budget=budget, method=method,
+        engine_trials=result.settings.get("engine_trials"),
     ), float(result.nominal[0])
 
 
@@ -305,17 +332,21 @@ class _SetupTask:
     budget_trials: int
     sensitivity_trials: int
     error_model: object = None
+    methods: tuple = ("reuse", "reuse", "reuse")  # of the main run, the budget, the sensitivity rows
 
     def __call__(self, number: int) -> tuple:
         setup = SETUPS[number - 1]
         run = _setup_run(setup, config=self.config, error_model=self.error_model)
         cache: dict = {}
+        main, budget, rows = self.methods
         pred, nominal = _predict(setup, run, alternatives=self.qualification, seed=self.seed, n_dig=self.n_dig,
-                                 p=self.p, trials=self.trials, budget_trials=self.budget_trials, cache=cache)
+                                 p=self.p, trials=self.trials, budget_trials=self.budget_trials, cache=cache,
+                                 method=main, budget_method=budget)
         if abs(nominal - RING_BORE) > 1e-9:
             raise RuntimeError(f"setup {number}: errors-off diameter {nominal!r} differs from the nominal bore")
         sens = tuple(_predict(setup, run, alternatives=alts, seed=self.seed, n_dig=None, p=self.p,
-                              trials=self.sensitivity_trials, cache=cache)[0] for _, alts in self.sensitivity)
+                              trials=self.sensitivity_trials, cache=cache, method=rows)[0]
+                     for _, alts in self.sensitivity)
         return pred, sens
 
 
@@ -327,7 +358,9 @@ def _run_setups(task: _SetupTask, numbers, *, executor, log) -> list:
         pred = result[0]
         count[0] += 1
         log(f"setup {pred.setup:2d}: D = {pred.y * 1e3:.5f} mm, u = {pred.u * 1e6:.2f} µm, "
-            f"{pred.trials} trials, {pred.seconds:.1f} s ({count[0]} of {len(numbers)} setups done)")
+            f"{pred.trials} trials"
+            + ("" if pred.engine_trials is None else f" ({pred.engine_trials} through the engine)")
+            + f", {pred.seconds:.1f} s ({count[0]} of {len(numbers)} setups done)")
 
     return map_tasks(task, numbers, executor=executor, done=done)
 
@@ -342,6 +375,28 @@ def _label(alternatives) -> str:
         w = "" if len(counts) == 1 else f" p={c}/{len(alternatives)}"
         parts.append(f"{pt}-point from {st:g}°" + (f" at {lv:g}°" if lv else "") + w)
     return "; ".join(parts)
+
+
+def _engine_total(preds) -> int | None:
+    """Trials of the batched repeat method re-run through the engine, over the setups (None: reuse)."""
+    counts = [q.engine_trials for q in preds if q.engine_trials is not None]
+    return int(sum(counts)) if counts else None
+
+
+def _methods_text(methods: dict, preds) -> str:
+    """Which Monte Carlo method made which figure, for the summary's settings line."""
+    def name(m):
+        return "batched repeat method" if m == "repeat" else "reuse method"
+
+    text = name(methods["prediction"])
+    if methods["prediction"] == "repeat":
+        per = ", ".join(f"{q.setup}: {q.engine_trials}" for q in preds if q.engine_trials)
+        text += (f" ({_engine_total(preds)} trials re-run through the engine" + (f"; by setup {per}" if per else "")
+                 + ")")
+    others = [f"{what} by the {name(m)}" for what, m in (("budget", methods["budget"]),
+                                                         ("sensitivity rows", methods["sensitivity"]))
+              if m != methods["prediction"]]
+    return text + (" (" + ", ".join(others) + ")" if others else "")
 
 
 def _pearson(a, b) -> float:
@@ -374,7 +429,8 @@ def run_ring_gauge_study(output: str | Path, *, quick: bool = False, seed: int =
                          setups=None, qualification=QUALIFICATION, sensitivity: bool = True,
                          budget_trials: int | None = None, sensitivity_trials: int | None = None,
                          model: str = "default", spec_candidates: int | None = None, workers: int = 1,
-                         scheduler: str | None = None, log=print) -> dict:
+                         scheduler: str | None = None, method: str = "reuse", budget_method: str | None = None,
+                         sensitivity_method: str | None = None, log=print) -> dict:
     """Run the study and write its outputs (module docstring).  Returns the summary dict.
 
     Parameters
@@ -394,13 +450,31 @@ def run_ring_gauge_study(output: str | Path, *, quick: bool = False, seed: int =
     workers, scheduler : run one task per setup on a Dask cluster
         (:func:`avcmm_drake.distributed.open_executor`: ``workers`` local processes, or a running
         scheduler's address); the numbers are the same bit for bit as with ``workers=1``.
+    method : the Monte Carlo method of the main prediction: ``"reuse"`` (the recorded true contacts
+        perturbed, thesis's non-repetition method) or ``"repeat"`` (the batched repeat method: every
+        trial touches the sphere once per distinct qualification alternative and the bore where
+        its own erroneous machine meets them; trials a certificate cannot cover go through the
+        engine and are counted per setup, ``engine_trials``).
+    budget_method, sensitivity_method : the method of the budget and of the sensitivity rows
+        (default ``method``); the summary states which method made which figure.
 
     Raises
     ------
-    ValueError : an unknown model or setup number, bad qualification alternatives, bad workers.
+    ValueError : an unknown model, method or setup number, bad qualification alternatives, bad
+        workers, or the repeat method with ``model="spec"`` (its sampled machines are not an error
+        model the batched repeat method evaluates along the kinematic chain).
     """
     if model not in MODELS:
         raise ValueError(f"model={model!r} must be 'default' or 'spec'")
+    methods = {"prediction": method,
+               "budget": method if budget_method is None else budget_method,
+               "sensitivity": method if sensitivity_method is None else sensitivity_method}
+    for name, value in methods.items():
+        if value not in STUDY_METHODS:
+            raise ValueError(f"{name} method={value!r} must be one of {STUDY_METHODS}")
+    if model == "spec" and "repeat" in methods.values():
+        raise ValueError("method='repeat' with model='spec': the machines sampled from the specification are not "
+                         "kinematic-chain errors the repeat method can move the machine by; use method='reuse'")
     if setups is not None:
         bad = [n for n in setups if not (isinstance(n, (int, np.integer)) and 1 <= n <= len(SETUPS))]
         if bad or not len(setups):
@@ -440,7 +514,8 @@ def run_ring_gauge_study(output: str | Path, *, quick: bool = False, seed: int =
             first.errors = copy.deepcopy(config)
             error_model, _ = spec_error_model(first, seed=seed, log=log)
         results = _run_setups(_SetupTask(config, qualification, tuple(rows), budget_trials=budget_trials,
-                                         sensitivity_trials=sensitivity_trials, error_model=error_model, **common),
+                                         sensitivity_trials=sensitivity_trials, error_model=error_model,
+                                         methods=tuple(methods.values()), **common),
                               numbers, executor=executor, log=log)
     preds = [r[0] for r in results]
     sens_preds = {label: [r[1][j] for r in results] for j, (label, _) in enumerate(rows)}
@@ -473,7 +548,7 @@ def run_ring_gauge_study(output: str | Path, *, quick: bool = False, seed: int =
     elapsed = time.perf_counter() - t_start
     summary = _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, config, seed, n_dig, p,
                        quick, parametric, elapsed, table, model=model, default_counts=default_counts,
-                       workers=workers, scheduler=scheduler)
+                       workers=workers, scheduler=scheduler, methods=methods)
     log(f"ring-gauge study: {summary['ours']['plausible_means']} of {len(chosen)} means and "
         f"{summary['ours']['plausible_values']} of {summary['ours']['values']} values plausible "
         f"(thesis: {THESIS_COUNTS['plausible_means']} of {THESIS_COUNTS['setups']}, "
@@ -603,8 +678,10 @@ def _figures(output, chosen, preds, analyses, thesis_analyses, measured) -> None
 
 
 def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, config, seed, n_dig, p, quick,
-             parametric, elapsed, table, *, model="default", default_counts=None, workers=1, scheduler=None) -> dict:
+             parametric, elapsed, table, *, model="default", default_counts=None, workers=1, scheduler=None,
+             methods=None) -> dict:
     """summary.json and summary.md; every sentence of the markdown is computed from the results."""
+    methods = methods or {"prediction": "reuse", "budget": "reuse", "sensitivity": "reuse"}
     y = [q.y for q in preds]
     means_meas = [a.mean_corrected for a in analyses]
     correlation = _pearson(y, means_meas)
@@ -636,7 +713,8 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
                           "thesis_plausible_mean": t["plausible_mean_t6_5"] == "Yes",
                           "thesis_n_plausible": int(t["n_plausible_t6_6"]), "qualified_tip_diameter_mm":
                           2 * q.tip_radius * 1e3, "budget": q.budget,
-                          "budget_rss_um": None if b is None else b["u_sum_um"], "notes": notes})
+                          "budget_rss_um": None if b is None else b["u_sum_um"], "method": q.method,
+                          "engine_trials": q.engine_trials, "notes": notes})
     spread = {"predicted": _std_um(y), "measured": _std_um(means_meas),
               "thesis_predicted": _std_um([a.predicted_mean for a in thesis_analyses])}
     U_max = max(preds, key=lambda q: q.U)
@@ -664,7 +742,8 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
         "default_model": default_counts,
         "thesis": T,
         "settings": {"seed": seed, "n_dig": None if quick else n_dig, "p": p, "quick": quick,
-                     "trials_per_setup_quick": 2000 if quick else None, "method": "reuse",
+                     "trials_per_setup_quick": 2000 if quick else None, "method": methods["prediction"],
+                     "methods": dict(methods), "engine_trials": _engine_total(preds),
                      "parametric_errors": parametric, "errors": asdict(config), "elapsed_s": elapsed,
                      "workers": workers, "scheduler": scheduler},
         "parameter_sources": [{"parameter": a, "value": b, "source": c} for a, b, c in PARAMETER_SOURCES],
@@ -719,7 +798,7 @@ def _summary(output, chosen, preds, analyses, thesis_analyses, thesis_rows, conf
         + f" = {100 * T['plausible_values'] / T['values']:.0f} %",
         model_line,
         f"- settings: seed {seed}, {'quick (2000 trials a priori)' if quick else f'adaptive n_dig = {n_dig}'}, "
-        f"p = {p}, reuse method, parametric errors {'on' if parametric else 'off'}, "
+        f"p = {p}, {_methods_text(methods, preds)}, parametric errors {'on' if parametric else 'off'}, "
         f"{config.correlation} errors; {elapsed:.0f} s" + (f" on {workers} Dask workers" if workers > 1 else "")
         + (f" on the Dask scheduler {scheduler}" if scheduler else ""), "",
         f"- spread across setups (std of the {len(chosen)} means): predicted {spread['predicted']:.2f} µm, "

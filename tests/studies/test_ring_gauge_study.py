@@ -167,3 +167,84 @@ def test_two_dask_workers_give_the_same_study_bit_for_bit(sensitivity, tmp_path)
     assert spread["settings"]["workers"] == 2 and spread["ours"] == serial["ours"]
     np.testing.assert_array_equal(_numbers(spread), _numbers(serial))
     assert sum("setups done" in m for m in logged) == 2  # progress as the tasks complete
+
+
+@pytest.fixture(scope="module")
+def repeat_study(tmp_path_factory):
+    """Setups 1 and 16 (30 and 60 mm styli) by the batched repeat method, as the ``sensitivity`` fixture."""
+    out = tmp_path_factory.mktemp("ring_gauge_repeat")
+    summary = run_ring_gauge_study(out, quick=True, seed=7, setups=[1, 16], budget_trials=200, sensitivity=False,
+                                   method="repeat", log=lambda m: None)
+    return out, summary
+
+
+def test_the_repeat_method_study_states_its_method_and_engine_trials(repeat_study):
+    out, summary = repeat_study
+    settings = summary["settings"]
+    assert settings["method"] == "repeat"
+    assert settings["methods"] == {"prediction": "repeat", "budget": "repeat", "sensitivity": "repeat"}
+    for r in summary["setups"]:
+        assert r["method"] == "repeat" and r["budget"]["method"] == "repeat"
+        assert isinstance(r["engine_trials"], int) and r["engine_trials"] == 0  # the ring: all certified
+    assert settings["engine_trials"] == 0
+    assert "batched repeat method (0 trials re-run through the engine)" in (out / "summary.md").read_text()
+
+
+def test_reuse_and_repeat_predictions_agree_within_monte_carlo_noise(repeat_study, sensitivity):
+    # A second method: the reuse method perturbs the recorded contacts, the repeat method moves each
+    # contact along its search line where the trial's machine touches.  For a bore diameter (and the
+    # sphere of the qualification) the move along the surface is a flat direction: the two differ by
+    # (tangential error)^2 / R ~ 1e-10 m, far below the noise.  Same seed, different draws: independent
+    # estimates, 2000 trials each, u <= 2.3 µm: the means differ by < 5 sqrt(2) u / sqrt(2000) = 0.36 µm,
+    # the u's by < 5 sqrt(2) / sqrt(2 * 2000) = 11 % (relative standard error of a std).
+    _, rep = repeat_study
+    _, reuse = sensitivity
+    for a, b in zip(rep["setups"], reuse["setups"], strict=True):
+        assert a["setup"] == b["setup"]
+        np.testing.assert_allclose(a["predicted_mm"] * 1e-3, b["predicted_mm"] * 1e-3, rtol=0,
+                                   atol=5 * np.sqrt(2) * 2.3e-6 / np.sqrt(2000))
+        np.testing.assert_allclose(a["u_um"], b["u_um"], rtol=0.11)
+    # the budget's contributors, each by its own method (200 trials: u within 5 sqrt(2) / sqrt(400) = 35 %
+    # or 0.05 µm for a tiny one)
+        for ca, cb in zip(a["budget"]["measurands"][0]["contributors"], b["budget"]["measurands"][0]["contributors"],
+                          strict=True):
+            assert ca["label"] == cb["label"]
+            assert abs(ca["u_um"] - cb["u_um"]) <= 0.35 * cb["u_um"] + 0.05, ca["label"]
+
+
+def test_a_sensitivity_row_by_the_repeat_method(sensitivity):
+    # the setup task's rows by the repeat method (one row: the 15° side touches alone), against the same
+    # row by reuse (200 trials each, u < 1.8 µm: within 5 sqrt(2) 1.8 / sqrt(200) = 0.9 µm; the
+    # alternatives differ by 1-4 µm)
+    from avcmm_drake.studies.ring_gauge import QUALIFICATION, _SetupTask, study_error_config
+
+    row = ("5, at 15°", (("5", 0.0, 15.0),))
+    task = _SetupTask(study_error_config(), QUALIFICATION, (row,), seed=7, n_dig=None, p=0.95, trials=200,
+                      budget_trials=0, sensitivity_trials=200, methods=("reuse", "reuse", "repeat"))
+    _, (pred,) = task(1)
+    assert pred.method == "repeat" and pred.engine_trials == 0 and pred.qualification == row[1]
+    _, summary = sensitivity
+    reuse = next(p for r in summary["sensitivity"] if r["label"] == row[0] for p in r["per_setup"] if p["setup"] == 1)
+    np.testing.assert_allclose(pred.y, reuse["y_mm"] * 1e-3, rtol=0, atol=0.9e-6)
+
+
+def test_the_repeat_method_study_on_two_dask_workers_equals_the_serial_run(repeat_study, dask_executor, tmp_path):
+    # one task per setup on the session's 2-worker cluster, each worker building its own Drake station and
+    # batched solver; the engine-fallback count comes back with each task
+    from distributed import default_client
+
+    _, serial = repeat_study
+    spread = run_ring_gauge_study(tmp_path, quick=True, seed=7, setups=[1, 16], budget_trials=200, sensitivity=False,
+                                  method="repeat", scheduler=default_client().scheduler.address, log=lambda m: None)
+    np.testing.assert_array_equal(_numbers(spread), _numbers(serial))
+    assert [r["engine_trials"] for r in spread["setups"]] == [r["engine_trials"] for r in serial["setups"]] == [0, 0]
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="repeat-engine"), r"prediction method='repeat-engine' must be one of \('reuse', 'repeat'\)"),
+    (dict(budget_method="bootstrap"), "budget method='bootstrap'"),
+    (dict(method="repeat", model="spec"), "method='repeat' with model='spec'"),
+])
+def test_bad_study_methods_are_refused(kwargs, match, tmp_path):
+    with pytest.raises(ValueError, match=match):
+        run_ring_gauge_study(tmp_path, quick=True, setups=[1], log=lambda m: None, **kwargs)
