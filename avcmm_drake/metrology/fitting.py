@@ -56,6 +56,10 @@ Convergence
     with the factor they already have (a chord step, see
     :func:`~avcmm_drake.metrology.fitting_core.gauss_newton`): same fixed
     point, covariance from a factor at most ``CHORD_REACH`` from the solution.
+    The warm-started cylinder also takes the residuals of a set that converged
+    with a step of at most ``CHORD_REACH`` from its last evaluation to first
+    order (``d + J p``: the neglected term is below 1e-16 of the size, the
+    rounding of the residuals) instead of evaluating them once more.
     Circles start from Kasa's centre with the mean distance from it as radius
     (the least-squares radius for that centre), which for probed patterns is
     already at the solution to rounding: nearly every set converges in one step.
@@ -1202,40 +1206,41 @@ def _cyl_evaluate(s, X):
 class _CylinderRows:
     """Evaluations of the warm-started cylinder (normal equations, gradient, residuals) in reused rows.
 
-    One object per block of sets.  Each evaluation writes the local coordinates
-    x, y, z of the points, the residuals e, the unit radial directions ux, uy
-    and z ux, z uy into ``rows`` (8, n, M) in place instead of some 25 fresh
-    temporaries of that size (1.5 MB each for 12 points and 16384 sets:
-    allocating and faulting them in costs as much as the arithmetic).  Only the
-    first ``Ms`` columns are used when fewer sets are evaluated.  The rows of
-    the last evaluation stay until the next one: :meth:`advance` reads them.
-    Jacobian columns (x0, y0, a, b, r) as in :func:`_cyl_evaluate`: -ux, -uy,
-    -z ux, -z uy, -1.
+    One object per block of sets.  Each evaluation writes the unit radial
+    directions ux, uy of the points (over their local coordinates x, y), the
+    axial coordinates z, the residuals e and z ux, z uy into ``rows`` (7, n, M)
+    in place (the last row is scratch) instead of some 25 fresh temporaries of
+    that size (1.5 MB each for 12 points and 16384 sets: allocating and
+    faulting them in costs as much as the arithmetic).  Only the first ``Ms``
+    columns are used when fewer sets are evaluated.  The rows of the last
+    evaluation stay until the next one: :meth:`advance` reads them.  Jacobian
+    columns (x0, y0, a, b, r) as in :func:`_cyl_evaluate`: -ux, -uy, -z ux,
+    -z uy, -1.
     """
 
     def __init__(self, n: int, M: int):
-        self.rows = np.empty((8, n, M))
+        self.rows = np.empty((7, n, M))
 
     def _terms(self, s, X, full=True):
         """Fill the rows for the sets of X (3, n, Ms) at state s; returns their views."""
         Ms = X.shape[-1]
         rows = self.rows[..., :Ms]
-        x, y, z, e, ux, uy, zux, zuy = rows
+        ux, uy, z, e, zux, zuy, t = rows
         R, p = s["R"], s["p"]
         q = R[0] * p[0] + R[1] * p[1] + R[2] * p[2]  # R^T p (3, Ms): Y = R^T X - R^T p
-        for k, out in enumerate((x, y, z) if full else (x, y)):
+        for k, out in enumerate((ux, uy, z) if full else (ux, uy)):  # x, y, z first
             np.multiply(X[0], R[0, k], out=out)
-            out += np.multiply(X[1], R[1, k], out=e)
-            out += np.multiply(X[2], R[2, k], out=e)
+            out += np.multiply(X[1], R[1, k], out=t)
+            out += np.multiply(X[2], R[2, k], out=t)
             out -= q[k]
         # rho = sqrt(x^2 + y^2) of normalised coordinates (order 1: no overflow to guard
         # against; np.hypot rounds the same to an ulp and is about 8 times slower).
-        np.multiply(x, x, out=e)
-        e += np.multiply(y, y, out=ux)
+        np.multiply(ux, ux, out=e)
+        e += np.multiply(uy, uy, out=t)
         np.sqrt(e, out=e)
         if full:
-            np.divide(x, e, out=ux)
-            np.divide(y, e, out=uy)
+            ux /= e
+            uy /= e
             np.multiply(z, ux, out=zux)
             np.multiply(z, uy, out=zuy)
         e -= s["r"]
@@ -1247,22 +1252,25 @@ class _CylinderRows:
 
     def gradient(self, s, X):
         """Residuals (a view of the rows) and J^T d (5, Ms)."""
-        _, _, _, e, ux, uy, zux, zuy = self._terms(s, X)
+        ux, uy, _, e, zux, zuy, _ = self._terms(s, X)
         return e, -np.stack([_SP(ux, e), _SP(uy, e), _SP(zux, e), _SP(zuy, e), _S(e)])
 
     def normal(self, s, X):
         """Residuals (a view of the rows), J^T J (5, 5, Ms) and J^T d (5, Ms), in closed form.
 
-        The inner products of the columns ux, uy, z ux, z uy, 1 are 14 sums over the
-        points, far cheaper than factorising J itself.
+        The inner products of the columns ux, uy, z ux, z uy, 1 are 13 sums over the
+        points (sum z ux uy once for both places), far cheaper than factorising J itself.
         """
         e, g = self.gradient(s, X)
-        _, _, _, _, ux, uy, zux, zuy = self.rows[..., : X.shape[-1]]
+        ux, uy, _, _, zux, zuy, _ = self.rows[..., : X.shape[-1]]
         cols = (ux, uy, zux, zuy)
         N = np.empty((5, 5, X.shape[-1]))
         for i, a in enumerate(cols):
             for j in range(i, 4):
-                N[i, j] = N[j, i] = _SP(a, cols[j])
+                if (i, j) == (1, 2):
+                    N[1, 2] = N[2, 1] = N[0, 3]  # sum uy z ux = sum ux z uy
+                else:
+                    N[i, j] = N[j, i] = _SP(a, cols[j])
             N[i, 4] = N[4, i] = _S(a)
         N[4, 4] = float(X.shape[1])
         return e, N, g
@@ -1277,7 +1285,7 @@ class _CylinderRows:
         """
         Ms = p.shape[-1]
         rows = self.rows[..., :Ms] if cols is None else self.rows[..., cols]
-        t, _, _, e, ux, uy, zux, zuy = rows  # x (t) is free after the evaluation: scratch
+        ux, uy, _, e, zux, zuy, t = rows
         d = e - p[4]
         for a, pk in ((ux, p[0]), (uy, p[1]), (zux, p[2]), (zuy, p[3])):
             d -= np.multiply(a, pk, out=t)

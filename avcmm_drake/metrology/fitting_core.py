@@ -92,18 +92,22 @@ def as_point_sets(func: str, points, min_points: int, offset: int = 0, part: boo
     n = arr.shape[1]
     if n < min_points:
         raise ValueError(f"{func}: needs at least {min_points} points per set; got n={n}")
-    finite = np.isfinite(arr)
-    if not finite.all():
-        bad = np.argwhere(~finite)[0]
-        where = f"points[{bad[0] + offset}, {bad[1]}]" if batched else f"points[{bad[1]}]"
-        raise ValueError(f"{func}: points contains NaN or inf (first at {where})")
     size = arr.shape[0]
     if size == 1:
         arr = np.concatenate([arr, arr])
     X = np.transpose(arr, (2, 1, 0)).copy(order="C")  # (3, n, M), a copy: worked on in place
-    centroid = X.mean(axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        centroid = X.mean(axis=1)
+    # A NaN or inf coordinate makes its set's centroid NaN or inf (a finite centroid
+    # proves finite points): the points themselves are searched only then.
+    if not np.isfinite(centroid).all():
+        finite = np.isfinite(arr)
+        if not finite.all():
+            bad = np.argwhere(~finite)[0]
+            where = f"points[{bad[0] + offset}, {bad[1]}]" if batched else f"points[{bad[1]}]"
+            raise ValueError(f"{func}: points contains NaN or inf (first at {where})")
     X -= centroid[:, None, :]
-    scale = np.sqrt(np.mean(np.sum(X * X, axis=0), axis=0))
+    scale = np.sqrt(np.einsum("inm,inm->m", X, X) / n)  # RMS distance from the centroid
     # All points coincident to rounding: spread below 1e-12 of the distance from the origin.
     tiny = scale <= 1e-12 * np.maximum(np.sqrt(np.sum(centroid**2, axis=0)), 1e-300)
     if tiny.any():
@@ -163,7 +167,7 @@ def _scatter(X: np.ndarray) -> np.ndarray:
     C = np.empty((3, 3, X.shape[-1]))
     for i in range(3):
         for j in range(i, 3):
-            C[i, j] = C[j, i] = np.sum(X[i] * X[j], axis=0)
+            C[i, j] = C[j, i] = np.einsum("nm,nm->m", X[i], X[j])  # no product temporary
     return C
 
 
@@ -331,16 +335,45 @@ def frames_from_axis(z: np.ndarray) -> np.ndarray:
     e0 = (a0 <= a1) & (a0 <= a2)
     e1 = ~e0 & (a1 <= a2)
     e2 = ~(e0 | e1)
-    x0 = np.where(e1, z2, np.where(e2, -z1, 0.0))
-    x1 = np.where(e0, -z2, np.where(e2, z0, 0.0))
-    x2 = np.where(e0, z1, np.where(e1, -z0, 0.0))
     R = np.empty((3, 3) + z.shape[1:])
-    nx = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    x0, x1, x2 = (np.divide(c, nx, out=R[i, 0]) for i, c in enumerate((x0, x1, x2)))
-    # Written into the rows of R directly (stacking (3, M) columns costs more than the arithmetic).
-    np.subtract(z1 * x2, z2 * x1, out=R[0, 1])
-    np.subtract(z2 * x0, z0 * x2, out=R[1, 1])
-    np.subtract(z0 * x1, z1 * x0, out=R[2, 1])
+    x0, x1, x2 = R[0, 0], R[1, 0], R[2, 0]
+    # Sets about one nominal element all pick the same axis: its formulas alone, with the
+    # zero component left out of the sums (the values are those of the general case).
+    if e0.all():  # x = (0, -z2, z1) / norm
+        nx = np.sqrt(z2 * z2 + z1 * z1)
+        x0[...] = 0.0
+        np.divide(-z2, nx, out=x1)
+        np.divide(z1, nx, out=x2)
+        np.subtract(z1 * x2, z2 * x1, out=R[0, 1])
+        np.multiply(-z0, x2, out=R[1, 1])
+        np.multiply(z0, x1, out=R[2, 1])
+    elif e1.all():  # x = (z2, 0, -z0) / norm
+        nx = np.sqrt(z2 * z2 + z0 * z0)
+        np.divide(z2, nx, out=x0)
+        x1[...] = 0.0
+        np.divide(-z0, nx, out=x2)
+        np.multiply(z1, x2, out=R[0, 1])
+        np.subtract(z2 * x0, z0 * x2, out=R[1, 1])
+        np.multiply(-z1, x0, out=R[2, 1])
+    elif e2.all():  # x = (-z1, z0, 0) / norm
+        nx = np.sqrt(z1 * z1 + z0 * z0)
+        np.divide(-z1, nx, out=x0)
+        np.divide(z0, nx, out=x1)
+        x2[...] = 0.0
+        np.multiply(-z2, x1, out=R[0, 1])
+        np.multiply(z2, x0, out=R[1, 1])
+        np.subtract(z0 * x1, z1 * x0, out=R[2, 1])
+    else:
+        c0 = np.where(e1, z2, np.where(e2, -z1, 0.0))
+        c1 = np.where(e0, -z2, np.where(e2, z0, 0.0))
+        c2 = np.where(e0, z1, np.where(e1, -z0, 0.0))
+        nx = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        for c, out in ((c0, x0), (c1, x1), (c2, x2)):
+            np.divide(c, nx, out=out)
+        # Written into the rows of R (stacking (3, M) columns costs more than the arithmetic).
+        np.subtract(z1 * x2, z2 * x1, out=R[0, 1])
+        np.subtract(z2 * x0, z0 * x2, out=R[1, 1])
+        np.subtract(z0 * x1, z1 * x0, out=R[2, 1])
     R[:, 2] = z
     return R
 
@@ -767,7 +800,9 @@ def _chord_iteration(state, X, idx, near, T_last, gradient, update, alive, xtol,
             state[key][..., tgt] = v[..., :n_c][..., take]
     iterations[tgt] += 1
     converged[tgt] = True
-    return idx[~np.isin(idx, tgt, assume_unique=True)], d_fin
+    gone = np.zeros(M, dtype=bool)
+    gone[tgt] = True
+    return idx[~gone[idx]], d_fin
 
 
 def warn_nonconverged(func: str, converged: np.ndarray, max_iter: int) -> None:

@@ -249,3 +249,22 @@ def test_warm_cylinder_final_residuals_from_the_last_step_match_direct_distances
     exact = F.fit_cylinder(pts, start=start)
     assert calls
     np.testing.assert_allclose(fit.residuals, exact.residuals, rtol=0, atol=2e-17)
+
+
+@pytest.mark.parametrize("near", [(0.01, 0.02, 1.0), (1.0, 0.3, 0.2), (0.3, 1.0, 0.1), None])
+def test_frames_from_axis_against_the_construction_written_out(near):
+    """Frames about one nominal axis (each coordinate axis picked by all) and random ones
+    (picks mixed) against the rule written with argmin and np.cross, to the last bit:
+    x = e x z / |e x z| with e the coordinate axis of least |z_k|, y = z x x."""
+    rng = np.random.default_rng(12)
+    z = rng.normal(size=(3, 200)) if near is None else np.array(near)[:, None] + 1e-3 * rng.normal(size=(3, 200))
+    z /= np.linalg.norm(z, axis=0)
+    e = np.eye(3)[np.argmin(np.abs(z), axis=0)]  # (M, 3)
+    x = np.cross(e, z.T)
+    x /= np.sqrt(np.sum(x * x, axis=1))[:, None]
+    y = np.cross(z.T, x)
+    ref = np.stack([x.T, y.T, z], axis=1)
+    R = FC.frames_from_axis(z)
+    np.testing.assert_allclose(R, ref, rtol=0, atol=0)  # the same numbers (a zero's sign aside)
+    np.testing.assert_allclose(np.einsum("ijm,ikm->jkm", R, R), np.eye(3)[:, :, None] * np.ones(200),
+                               rtol=0, atol=1e-15)
