@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -201,7 +201,7 @@ class _Balls:
     def add(self, centre, radius: float) -> None:
         if radius <= 0:
             return
-        key = (float(centre[0]), float(centre[1]), float(centre[2]))
+        key = tuple(centre.tolist())
         slot = self.slots.get(key)
         if slot is not None:
             if radius > self.radii[slot]:
@@ -675,6 +675,12 @@ class VirtualCmm:
         # bit), must not depend on what the machine did before (a Monte Carlo trial gives
         # the same numbers on a fresh engine, e.g. on another worker, as on a used one).
         tip_cover = [] if kind == "search" else self._tip_balls.cover(tip0, u, length)
+        if tip_cover and _covered_to(tip_cover, 0.0) > length and _covered_to(pair_cover, 0.0) > length:
+            # one remembered ball of each kind holds the whole path (a replayed program's moves)
+            self._set_axes(q1)
+            self.time += length / speed
+            self._log_pose()
+            return None
         # a remembered chord is used instead of a new query only if it frees enough of the
         # path: a small one would only make small steps, where a fresh query frees much more
         enough_end = min(length, REMEMBERED_MIN)
@@ -895,14 +901,13 @@ class VirtualCmm:
         # eq 4.38-4.39: from the last position before contact to the contact; both lie on
         # the search line, so this is the line's direction exactly
         direction = (end - start) / _norm(end - start)
-        contact = Contact(
+        contact = self._measure(dict(
             tip_center=tip.copy(), surface_point=hit.point_M.copy(), normal=hit.normal_M.copy(),
             direction=direction, axes=self.axes, a_deg=self._a, b_deg=self._b,
             stylus_length=self.stylus.length, tip_diameter=self.stylus.tip_diameter,
             workpiece=hit.workpiece, geometry=hit.geometry, nominal_point=point.copy(),
             nominal_normal=n.copy(), time=self.time,
-        )
-        contact = self._measure(contact)
+        ))
         self._emit("contact", f"{hit.workpiece} at {np.round(hit.point_M * 1000, 4).tolist()} mm")
         q_back = self._axes_for(self.tip_center + distances["retract"] * n, "probe retract point")
         self._travel(q_back, self.move_speed, "leave", leave_normal=hit.normal_M, start_hit=(tip, hit))
@@ -911,21 +916,24 @@ class VirtualCmm:
         self._publish()
         return contact
 
-    def _measure(self, contact: Contact) -> Contact:
-        """The contact with what the machine reports: the session machine's measured tip centre
-        (:meth:`SessionErrors.measure`) and the measured point (:class:`Contact`)."""
+    def _measure(self, fields: dict) -> Contact:
+        """The Contact of ``fields`` (the true contact) with what the machine reports: the session
+        machine's measured tip centre (:meth:`SessionErrors.measure`) and the measured point."""
+        contact = Contact(**fields)
         tip = self.session_errors.measure(contact)
         if tip is None:
             return contact
-        offset, r_tip = np.zeros(3), contact.tip_diameter / 2
-        if self.station.scenario.qualification.tip != "ideal":
+        offset, r_tip = None, contact.tip_diameter / 2
+        if self.qualifications and self.station.scenario.qualification.tip != "ideal":
             from avcmm_drake.qualify import setup_key
 
             q = self.qualifications.get(setup_key(contact.stylus_length, contact.tip_diameter, contact.a_deg,
                                                   contact.b_deg))
             if q is not None:
                 offset, r_tip = q.offset, q.tip_radius
-        return replace(contact, measured_tip_center=tip, measured_point=tip - offset + r_tip * contact.direction)
+        base = tip if offset is None else tip - offset
+        # built again rather than dataclasses.replace: half the cost
+        return Contact(**fields, measured_tip_center=tip, measured_point=base + r_tip * contact.direction)
 
     def set_probe_angles(self, a_deg: float, b_deg: float) -> None:
         """Index the head to (A, B) degrees, checking the swing of head, probe and stylus.
