@@ -56,10 +56,11 @@ Convergence
     with the factor they already have (a chord step, see
     :func:`~avcmm_drake.metrology.fitting_core.gauss_newton`): same fixed
     point, covariance from a factor at most ``CHORD_REACH`` from the solution.
-    The warm-started cylinder also takes the residuals of a set that converged
-    with a step of at most ``CHORD_REACH`` from its last evaluation to first
-    order (``d + J p``: the neglected term is below 1e-16 of the size, the
-    rounding of the residuals) instead of evaluating them once more.
+    The 3D circle and the warm-started cylinder also take the residuals of a set
+    that converged with a step of at most ``CHORD_REACH`` from its last
+    evaluation to first order (``d + J p``: the neglected term is below 1e-16
+    of the size, the rounding of the residuals) instead of evaluating them
+    once more.
     Circles start from Kasa's centre with the mean distance from it as radius
     (the least-squares radius for that centre), which for probed patterns is
     already at the solution to rounding: nearly every set converges in one step.
@@ -902,12 +903,14 @@ def _fit_circle_3d(func, ps, hint, start, xtol, max_iter):
         }
 
     S, SP = _S, _SP
+    last = {}  # the terms of the last evaluation, for advance
 
     def terms(s, X):
         x, y, z = _local(X, s["c"], s["R"])
         rho = _radial(x, y)
         ux, uy = x / rho, y / rho
-        return x, y, z, ux, uy, rho - s["r"], z * ux, z * uy
+        last["t"] = t = (x, y, z, ux, uy, rho - s["r"], z * ux, z * uy)
+        return t
 
     def grad(x, y, z, ux, uy, e, zux, zuy):
         return np.stack([
@@ -953,9 +956,16 @@ def _fit_circle_3d(func, ps, hint, start, xtol, max_iter):
         x, y, z = _local(X, s["c"], s["R"])
         return np.concatenate([_radial(x, y) - s["r"], z])
 
+    def advance(p, cols):
+        # d + J p from the last evaluation (columns above): in-plane and out-of-plane parts.
+        x, y, z, ux, uy, e, zux, zuy = (a if cols is None else a[:, cols] for a in last["t"])
+        d_in = e - p[5] - ux * p[0] - uy * p[1] - zux * p[3] - zuy * p[4]
+        d_out = z - p[2] + x * p[3] + y * p[4]
+        return np.concatenate([d_in, d_out])
+
     out = gauss_newton(
         state, X, None, update, xtol=xtol, max_iter=max_iter, normal=normal, residual=residual,
-        gradient=gradient,
+        gradient=gradient, advance=advance,
     )
     sign = _orientation_sign(out.state["R"][:, 2], hint)
     R = _flip_frame(out.state["R"], sign)

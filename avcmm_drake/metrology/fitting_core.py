@@ -700,7 +700,10 @@ def gauss_newton(
         converged[idx[ok & small]] = True
         if lin:
             fin = np.flatnonzero(ok & small & (pmax <= CHORD_REACH))
-            if fin.size:
+            if full and fin.size == M:  # every set at once (4-point circles): no gathering
+                d_fin = advance(p, None)
+                have[:] = True
+            elif fin.size:
                 c = fin if fin.size > 1 else np.r_[fin, fin]
                 r = advance(p[:, c], c)[:, : fin.size]
                 if d_fin is None:

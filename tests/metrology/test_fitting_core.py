@@ -268,3 +268,44 @@ def test_frames_from_axis_against_the_construction_written_out(near):
     np.testing.assert_allclose(R, ref, rtol=0, atol=0)  # the same numbers (a zero's sign aside)
     np.testing.assert_allclose(np.einsum("ijm,ikm->jkm", R, R), np.eye(3)[:, :, None] * np.ones(200),
                                rtol=0, atol=1e-15)
+
+
+def test_circle3d_final_residuals_from_the_last_step_match_direct_distances(monkeypatch):
+    """4-point rings fitted in 3D converge in the first step; their residuals (in-plane and
+    out-of-plane, d + J p from that step's evaluation) against distances computed from the
+    returned circle: |w - (w.n) n| - radius and w.n, w = P - center.  Tolerance as for the
+    cylinder (2e-16 m, two ulps of 0.5 m coordinates)."""
+    rng = np.random.default_rng(14)
+    t = np.radians([0, 90, 180, 270])
+    nominal = np.array([0.45, 0.3, 0.12]) + np.c_[0.019 * np.cos(t), 0.019 * np.sin(t), 0 * t]
+    pts = nominal + rng.normal(scale=1e-6, size=(64,) + nominal.shape)
+    calls = []
+    real = F._local
+    monkeypatch.setattr(F, "_local", lambda *a: calls.append(1) or real(*a))
+    fit = F.fit_circle(pts)
+    assert fit.converged.all() and (fit.iterations == 1).all()
+    assert len(calls) == 1, "the residuals were evaluated again at the final state"
+    w = pts - fit.center[:, None, :]
+    h = np.einsum("mni,mi->mn", w, fit.normal)
+    rho = np.linalg.norm(w - h[..., None] * fit.normal[:, None, :], axis=-1)
+    np.testing.assert_allclose(fit.out_of_plane, h, rtol=0, atol=2e-16)
+    np.testing.assert_allclose(fit.residuals, rho - fit.radius[:, None], rtol=0, atol=2e-16)
+
+
+def test_warm_cylinder_residuals_when_only_some_sets_converge_with_a_tiny_step(monkeypatch):
+    """xtol = 1e-5 with 1 um and 30 um noise mixed: the 1 um sets converge with a step below
+    CHORD_REACH (residuals d + J p), the 30 um sets with a larger one (evaluated again, only
+    those); all residuals against the direct distances."""
+    rng = np.random.default_rng(6)
+    nominal, _ = _cylinder_sets(rng, 1)
+    sigma = np.where(np.arange(40) % 2 == 0, 1e-6, 30e-6)[:, None, None]
+    pts = nominal + sigma * rng.normal(size=(40,) + nominal.shape)
+    calls = []
+    real = F._CylinderRows.residual
+    monkeypatch.setattr(F._CylinderRows, "residual",
+                        lambda self, s, X: calls.append(X.shape[-1]) or real(self, s, X))
+    fit = F.fit_cylinder(pts, start=F.fit_cylinder(nominal), xtol=1e-5)
+    assert fit.converged.all()
+    assert len(calls) == 1 and 20 <= calls[0] < 40  # the 30 um sets, not all
+    ref = np.linalg.norm(np.cross(pts - fit.point[:, None, :], fit.axis[:, None, :]), axis=-1)
+    np.testing.assert_allclose(fit.residuals, ref - fit.radius[:, None], rtol=0, atol=2e-16)
