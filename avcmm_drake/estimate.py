@@ -48,6 +48,7 @@ from avcmm_drake.metrology.qualification import (
 )
 from avcmm_drake.metrology.uncertainty import (
     DEFAULT_MAX_TRIALS,
+    ChunkValues,
     MonteCarloResult,
     monte_carlo_simulation,
 )
@@ -259,8 +260,8 @@ def estimate_uncertainty(
     method : "reuse", "repeat" or "repeat-engine" (for both repeat methods ``repeat`` must be
         given: :func:`repeat_runner` or :class:`RepeatTask`).  ``repeat`` re-solves each chunk of
         trials at once with the batched solver (``settings["engine_trials"]`` counts the trials a
-        certificate sent back to the engine); ``repeat-engine`` re-runs the program through
-        the engine for every trial.  With the same ``seed`` and ``chunk`` both give the same
+        certificate sent back to the engine, also on an executor); ``repeat-engine`` re-runs the
+        program through the engine for every trial.  With the same ``seed`` and ``chunk`` both give the same
         numbers (to 1e-12 m per point); a plain callable ``repeat`` always runs per trial.
     p, trials, n_dig, max_trials, seed, progress, keep_samples : as for
         :func:`avcmm_drake.metrology.uncertainty.monte_carlo` (exactly one of
@@ -391,24 +392,24 @@ def estimate_uncertainty(
         chunk = int(chunk or 1000)
         if executor is None:
             repeat.batched()  # the nominal run (and its refusal of an unknown primitive) before any trial
-        fallbacks = [0]
 
         def simulate_batched(rng, m):
             realizations = error_model.sample(rng, m)
             got = repeat.batched().measure(error_model, realizations, m)
             points = np.array(check(got.points))
-            for i in np.flatnonzero(~got.certified):
+            fallback = np.flatnonzero(~got.certified)
+            for i in fallback:
                 # a deviation beyond a certificate: this trial goes through the engine
-                fallbacks[0] += 1
                 points[i] = check(engine_trial(repeat.trial, realizations, int(i), f"{int(i) + 1} of a chunk"))
-            return values(rng, m, points)
+            # the count travels with the chunk's values, so it is known from an executor's workers too
+            return ChunkValues(values(rng, m, points), {"engine_trials": int(fallback.size)})
 
         result = monte_carlo_simulation(simulate_batched, p=p, trials=trials, n_dig=n_dig, max_trials=max_trials,
                                         seed=seed, chunk=chunk, progress=progress, keep_samples=keep_samples,
                                         executor=executor)
         return _wrap(result, measurand=spec, nominal=nominal, method=method,
                      settings={**settings, "chunk": chunk, "engine": "batched",
-                               "engine_trials": fallbacks[0] if executor is None else None})
+                               "engine_trials": int((result.counts or {}).get("engine_trials", 0))})
 
     chunk = int(chunk or 1)
     if chunk > 1 and not callable(getattr(repeat, "trial", None)):
@@ -608,7 +609,13 @@ def _distinct_qualifications(qualification) -> list:
     """The distinct alternatives (vcmm ``Qualification`` objects) of a repeat run's qualification."""
     if qualification is None:
         return []
-    quals = [qualification] if hasattr(qualification, "monte_carlo") else list(qualification)
+    if hasattr(qualification, "monte_carlo"):
+        quals = [qualification]
+    elif isinstance(qualification, (list, tuple)):
+        quals = list(qualification)
+    else:
+        raise TypeError(f"qualification is a {type(qualification).__name__}; expected the Qualification of "
+                        "VirtualCmm.qualify() or a list/tuple of them (alternatives)")
     if not quals:
         raise ValueError("qualification is an empty sequence; give a Qualification, a sequence of them, or None")
     for q in quals:

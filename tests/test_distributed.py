@@ -86,6 +86,7 @@ def test_a_repeat_task_with_qualification_alternatives_carries_them_to_its_proce
     serial = estimate_uncertainty(batch, **kw, repeat=repeat_runner(cmm, program, model, "bore", quals))
     moved = estimate_uncertainty(batch, **kw, repeat=task)
     assert task.runner().cmm is not cmm and serial.settings["qualification"]["distinct"] == 2
+    assert moved.settings["engine_trials"] == serial.settings["engine_trials"] == 0
     assert_array_equal(moved.monte_carlo.samples, serial.monte_carlo.samples)
 
 

@@ -19,7 +19,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from avcmm_drake import VirtualCmm, load_scenario
-from avcmm_drake.estimate import CircleMeasurand, estimate_uncertainty, repeat_runner
+from avcmm_drake.estimate import CircleMeasurand, estimate_uncertainty, repeat_runner, uncertainty_budget
 from avcmm_drake.metrology.errors.base import ErrorModel
 from avcmm_drake.metrology.errors.model import build_error_model
 from avcmm_drake.metrology.repeat_batch import BatchedRepeat, Primitive
@@ -92,6 +92,17 @@ def test_a_trial_beyond_its_certificate_goes_through_the_engine(ring):
     fallback = estimate_uncertainty(ring.batch, method="repeat", repeat=run, **kw)
     assert fallback.settings["engine_trials"] == 2
     assert_allclose(fallback.monte_carlo.samples, fast.monte_carlo.samples, rtol=0, atol=4 * ATOL)
+    # the count comes back with each chunk's values, so an executor's chunks are counted too (3 chunks:
+    # the first runs here, the other two through the executor; one thread: the engine is not thread-safe)
+    from concurrent.futures import ThreadPoolExecutor
+
+    kw["trials"] = 6
+    serial = estimate_uncertainty(ring.batch, method="repeat", repeat=run, **kw)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        spread = estimate_uncertainty(ring.batch, method="repeat", repeat=run, executor=pool, **kw)
+    assert serial.settings["engine_trials"] == spread.settings["engine_trials"] == 6
+    assert spread.monte_carlo.counts == {"engine_trials": 6}
+    np.testing.assert_array_equal(spread.monte_carlo.samples, serial.monte_carlo.samples)
 
 
 @pytest.fixture(scope="module")
@@ -163,6 +174,33 @@ def test_a_repeat_run_with_other_alternatives_is_refused(ring, alternatives):
     with pytest.raises(ValueError, match="touches 1 distinct qualification alternative.*has 2 distinct"):
         estimate_uncertainty(ring.batch, error_model=ring.model, measurand=alternatives.meas, trials=20, seed=1,
                              method="repeat", repeat=ring.run, qualification=alternatives.mc)
+    with pytest.raises(ValueError, match="qualification is an empty sequence"):
+        repeat_runner(ring.cmm, ring.program, ring.model, "bore", [])
+    with pytest.raises(TypeError, match="qualification holds a SphereQualification; expected the Qualification"):
+        repeat_runner(ring.cmm, ring.program, ring.model, "bore", [ring.q.monte_carlo])
+    with pytest.raises(TypeError, match="qualification is a SphereQualification; expected the Qualification"):
+        repeat_runner(ring.cmm, ring.program, ring.model, "bore", ring.q.monte_carlo)
+    with pytest.raises(ValueError, match="a budget by method='repeat' needs repeat=, the full model's repeat_runner"):
+        uncertainty_budget(ring.batch, error_model=ring.model, measurand=alternatives.meas, trials=20, seed=1,
+                           method="repeat", qualification=alternatives.mc)
+
+
+def test_a_budget_by_the_repeat_method_shares_the_engine(ring, alternatives):
+    # each entry re-runs the batched solver of the full model's run with one contributor (no new nominal
+    # run), and the entries add up: their root sum of squares is the full u within the noise of 400 trials
+    # (relative standard error of a std 1 / sqrt(800) = 3.5 %, of u_sum about the same: 5 % for the
+    # difference, 5 of them)
+    run = alternatives.run
+    solver = run.batched()
+    b = uncertainty_budget(ring.batch, error_model=ring.model, measurand=alternatives.meas, trials=400, seed=2,
+                           qualification=alternatives.mc, method="repeat", repeat=run)
+    assert run.batched() is solver and run.with_error_model(ring.model).batched() is solver
+    assert b.method == "repeat" and b.to_dict()["method"] == "repeat"
+    assert [e.label for e in b.entries] == ["machine geometry", "volumetric map", "probe lobing", "random", "thermal",
+                                            "qualification sphere"]
+    full = estimate_uncertainty(ring.batch, error_model=ring.model, measurand=alternatives.meas, trials=400, seed=3,
+                                method="repeat", repeat=run, qualification=alternatives.mc)
+    np.testing.assert_allclose(b.u_sum[0], full.u[0], rtol=0.25)
 
 
 def _prismatic_program(stylus):

@@ -482,3 +482,29 @@ def test_bad_simulation(simulate, message):
 def test_simulation_not_callable():
     with pytest.raises(TypeError, match="simulate=1 must be callable"):
         monte_carlo_simulation(1, trials=100)
+
+
+def test_counts_returned_with_the_chunks_are_summed_over_the_evaluated_chunks():
+    # a simulate may return ChunkValues(values, counts); the result sums the counts of every chunk it
+    # evaluated (3 chunks of 1000 for 2500 trials; the partly used last chunk counts once), the values are
+    # those of the plain simulate, bit for bit, and a threaded run counts the same
+    from avcmm_drake.metrology.uncertainty import ChunkValues
+
+    def plain(rng, m):
+        return rng.normal(0.0, 1.0, m)
+
+    def counted(rng, m):
+        x = plain(rng, m)
+        return ChunkValues(x, {"chunks": 1, "positive": int(np.sum(x > 0))})
+
+    ref = monte_carlo_simulation(plain, trials=2500, seed=4, chunk=1000, keep_samples=True)
+    for workers in (1, 2):
+        got = monte_carlo_simulation(counted, trials=2500, seed=4, chunk=1000, keep_samples=True, workers=workers)
+        np.testing.assert_array_equal(got.samples, ref.samples)
+        assert got.counts["chunks"] == 3
+        # the positive draws of the three whole chunks, recomputed from the same streams
+        from avcmm_drake.metrology.uncertainty.streams import chunk_stream, root_seed_sequence
+
+        root = root_seed_sequence(4)
+        assert got.counts["positive"] == sum(int(np.sum(plain(chunk_stream(root, c), 1000) > 0)) for c in range(3))
+    assert ref.counts is None

@@ -28,6 +28,7 @@ The public names of the uncertainty package, gathered from its modules:
 from ..progress import Cancelled, ProgressBar, ProgressCallback, ProgressInfo
 from .core import (
     DEFAULT_MAX_TRIALS,
+    ChunkValues,
     MonteCarloResult,
     monte_carlo,
     monte_carlo_simulation,
@@ -62,6 +63,7 @@ __all__ = [
     "DEFAULT_MAX_TRIALS",
     "Cancelled",
     "ChunkStream",
+    "ChunkValues",
     "GufResult",
     "GufValidation",
     "MonteCarloResult",

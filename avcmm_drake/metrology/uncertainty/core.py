@@ -34,7 +34,7 @@ from .statistics import (
 )
 from .streams import DEFAULT_CHUNK, chunk_stream, root_seed_sequence
 
-__all__ = ["DEFAULT_MAX_TRIALS", "MonteCarloResult", "monte_carlo", "monte_carlo_simulation"]
+__all__ = ["DEFAULT_MAX_TRIALS", "MonteCarloResult", "ChunkValues", "monte_carlo", "monte_carlo_simulation"]
 
 DEFAULT_MAX_TRIALS = 1_000_000
 #: Largest |model value| accepted: squares of larger values summed over 1e9 trials could
@@ -112,6 +112,10 @@ class MonteCarloResult:
         Trials per random stream.
     max_trials : int or None
         Cap of the adaptive mode.
+    counts : dict or None
+        Sums over the evaluated chunks of the counts a ``simulate`` returned with its
+        values (:class:`ChunkValues`, e.g. trials a fallback handled); ``None`` if it
+        returned none.  The same serial or on an executor.
     """
 
     y: float | np.ndarray
@@ -137,6 +141,7 @@ class MonteCarloResult:
     seed_spawn_key: tuple = ()
     chunk: int = DEFAULT_CHUNK
     max_trials: int | None = None
+    counts: dict | None = None
 
     @property
     def measurands(self) -> int | None:
@@ -154,6 +159,17 @@ class MonteCarloResult:
         from .report import write_json
 
         return write_json(path, self, **kwargs)
+
+
+@dataclass(frozen=True)
+class ChunkValues:
+    """What a ``simulate(rng, m)`` may return instead of its values: the (m,) or (m, k) values
+    and integer ``counts`` of that chunk (name -> int), summed over the evaluated chunks into
+    :attr:`MonteCarloResult.counts`.  Picklable, so the counts come back from an executor's
+    workers with the values."""
+
+    values: np.ndarray
+    counts: dict
 
 
 class _ModelOnInputs:
@@ -214,6 +230,17 @@ class _ChunkEvaluator:
         self.n_outputs: int | None = None  # None: 1-D output; fixed by the first chunk
         self._known = False
         self._cache: tuple[int, np.ndarray] | None = None  # last, partly used chunk
+        self.counts: dict[int, dict] = {}  # chunk -> the counts its simulate returned (ChunkValues)
+
+    def total_counts(self) -> dict | None:
+        """The counts of the evaluated chunks, summed by name (None if no chunk returned any)."""
+        if not self.counts:
+            return None
+        total: dict = {}
+        for counts in self.counts.values():
+            for name, value in counts.items():
+                total[name] = total.get(name, 0) + int(value)
+        return total
 
     def _evaluate(self, c: int) -> np.ndarray:
         return self._check(c, *_draw_chunk(self.simulate, self.root, self.chunk, c))
@@ -221,6 +248,9 @@ class _ChunkEvaluator:
     def _check(self, c: int, raw, x) -> np.ndarray:
         size = self.chunk
         name = self.simulate.name
+        if isinstance(raw, ChunkValues):
+            self.counts[c] = dict(raw.counts)
+            raw = raw.values
         given = f"inputs of shape {x.shape}" if x is not None else f"m={size} trials"
         # A copy: the values are kept across chunks, whatever buffer the model reuses.
         y = np.array(raw, dtype=float)
@@ -491,7 +521,8 @@ def monte_carlo_simulation(
     simulate : callable
         ``simulate(rng, m)`` returns the model values of m trials, shape (m,) or
         (m, k), drawing every random number from the Generator ``rng`` (always
-        called with ``m = chunk``, once per chunk).
+        called with ``m = chunk``, once per chunk), or a :class:`ChunkValues` of
+        them with counts to sum into the result's ``counts``.
     p, trials, n_dig, max_trials, seed, chunk, progress
         As for :func:`monte_carlo`.
     keep_samples, adaptive_interval, spread, workers, executor
@@ -598,10 +629,10 @@ def _run(
     try:
         evaluator = _ChunkEvaluator(simulate, root, chunk, executor)
         if trials is not None:
-            return _a_priori(evaluator, trials, p, progress, keep_samples, m_min, common)
+            return _with_counts(_a_priori(evaluator, trials, p, progress, keep_samples, m_min, common), evaluator)
         from .adaptive import run_adaptive  # here: adaptive builds on this module's helpers
 
-        return run_adaptive(
+        return _with_counts(run_adaptive(
             evaluator,
             n_dig,
             batch,
@@ -613,10 +644,17 @@ def _run(
             spread,
             m_min,
             common,
-        )
+        ), evaluator)
     finally:
         if own is not None:
             own.shutdown(wait=True, cancel_futures=True)
+
+
+def _with_counts(result: MonteCarloResult, evaluator: _ChunkEvaluator) -> MonteCarloResult:
+    import dataclasses
+
+    counts = evaluator.total_counts()
+    return result if counts is None else dataclasses.replace(result, counts=counts)
 
 
 def _a_priori(evaluator, trials, p, progress, keep_samples, m_min, common):
