@@ -79,10 +79,13 @@ QUERY_REACH_FACTOR = 2.0
 # ... and at most this many times the part of the path left uncertified (the query at a
 # move's end is then as cheap as the nearest one: 16 mm into the ring gauge's bore, 130 us
 # looking 16 mm, 54 us looking 2.6 mm, the rest being certified by remembered balls).
-NEED_FACTOR = 1.25
+NEED_FACTOR = 2.0
 # A tip step certified by less than this fraction of the reach is also tried with the
 # supporting planes of the convex solids near the tip (a grazing move; machine.contact).
 GRAZING_FRACTION = 0.25
+# A tip-plane certificate (see _pair_clearance) is moved this far [m] towards the tip: far
+# above the rounding of the plane's value (~1e-16 m), far below anything measurable.
+PLANE_MARGIN = 1e-12
 # On a crash the machine stops this far [m] short of the touching pose, inside the last
 # clearance ball, so the stopped pose is free by at least this much.  (Stopping at the last
 # query point instead could leave it up to a whole step, tens of mm, before the obstacle.)
@@ -173,7 +176,9 @@ class _Balls:
 
     A ball certifies every point strictly inside it.  ``cover`` intersects them all with
     a straight path at once (numpy) and returns the merged parts of the path they cover,
-    so a motion asks for the remembered certificates once instead of at every step.
+    so a motion asks for the remembered certificates once instead of at every step.  A ball
+    may carry planes (``h + n . x > 0``, the tip's exact pairs of a tool-part query, see
+    machine.contact.clearance): it then certifies the part of the ball on their free side.
     """
 
     # Chords are shortened at each end by this many units of rounding (machine epsilon times
@@ -197,17 +202,20 @@ class _Balls:
         self.slots: dict = {}
         # cover() results while no ball has changed (a replayed program asks for the same paths)
         self.memo: dict = {}
+        # planes of a slot that has any: tuple of (nx, ny, nz, h), free where h + n . x > 0
+        self.planes: dict = {}
 
-    def add(self, centre, radius: float) -> None:
+    def add(self, centre, radius: float, planes: tuple = ()) -> None:
         if radius <= 0:
             return
         key = tuple(centre.tolist())
         slot = self.slots.get(key)
         if slot is not None:
-            if radius > self.radii[slot]:
+            if radius > self.radii[slot]:  # the same point asked farther: its planes with it
                 self.radii[slot] = radius
                 if slot < len(self.rows):
                     self.rows[slot] = (*key, float(radius))
+                self._set_planes(slot, planes)
                 self.memo.clear()
             return
         self.memo.clear()
@@ -217,6 +225,7 @@ class _Balls:
             self.slots.pop((float(old[0]), float(old[1]), float(old[2])), None)
         self.centres[slot] = key
         self.radii[slot] = radius
+        self._set_planes(slot, planes)
         if slot < len(self.rows):
             self.rows[slot] = (*key, float(radius))
         elif slot == len(self.rows) and slot < self.SMALL:
@@ -224,6 +233,12 @@ class _Balls:
         self.slots[key] = slot
         self.next = (slot + 1) % self.cap
         self.count = min(self.count + 1, self.cap)
+
+    def _set_planes(self, slot: int, planes: tuple) -> None:
+        if planes:
+            self.planes[slot] = planes
+        else:
+            self.planes.pop(slot, None)
 
     def cover(self, origin, u, length: float) -> list:
         """Merged open intervals (lo, hi) of s in [0, length] with ``origin + s u`` inside a ball.
@@ -252,9 +267,10 @@ class _Balls:
         idx = np.flatnonzero(w2 > 0.0)
         if idx.size == 0:
             return []
-        if idx.size <= self.FEW:  # the rest in plain Python: cheaper than more numpy calls
-            return self._merge(zip(t[idx].tolist(), w2[idx].tolist(), self.radii[idx].tolist(), strict=True),
-                               length)
+        # the rest in plain Python when few (cheaper than more numpy calls) or any ball has planes
+        if idx.size <= self.FEW or (self.planes and not self.planes.keys().isdisjoint(idx.tolist())):
+            return self._merge(zip(t[idx].tolist(), w2[idx].tolist(), self.radii[idx].tolist(), idx.tolist(),
+                                   strict=True), origin, u, length)
         w = np.sqrt(w2[idx])
         t = t[idx]
         r = self.radii[idx]
@@ -281,23 +297,28 @@ class _Balls:
         ox, oy, oz = origin.tolist()
         ux, uy, uz = u.tolist()
         cut = []
-        for x, y, z, r in self.rows[:self.count]:
+        for slot, (x, y, z, r) in enumerate(self.rows[:self.count]):
             dx, dy, dz = x - ox, y - oy, z - oz
             t = dx * ux + dy * uy + dz * uz
             px, py, pz = dx - t * ux, dy - t * uy, dz - t * uz
             w2 = r * r - (px * px + py * py + pz * pz)
             if w2 > 0.0:
-                cut.append((t, w2, r))
-        return self._merge(cut, length) if cut else []
+                cut.append((t, w2, r, slot))
+        return self._merge(cut, origin, u, length) if cut else []
 
-    def _merge(self, cut, length: float) -> list:
-        """Merged chords of (t, w^2, r) rows: middle t along the path, half-length squared, radius."""
+    def _merge(self, cut, origin, u, length: float) -> list:
+        """Merged chords of (t, w^2, r, slot) rows: middle t along the path, half-length squared,
+        radius, slot (whose planes, if any, clip the chord)."""
         chords = []
-        for tk, w2k, r in cut:
+        for tk, w2k, r, slot in cut:
             w = math.sqrt(w2k)
             w -= self.ROUNDING * (abs(tk) + r + r * r / w)
-            if w > 0.0 and tk + w > 0.0 and tk - w < length:
-                chords.append((tk - w, tk + w))
+            lo, hi = tk - w, tk + w
+            planes = self.planes.get(slot) if self.planes else None
+            if planes is not None and w > 0.0:
+                lo, hi = _clip(planes, origin, u, lo, hi)
+            if lo < hi and hi > 0.0 and lo < length:
+                chords.append((lo, hi))
         chords.sort()
         merged: list = []
         for lo, hi in chords:
@@ -326,6 +347,22 @@ def _covered_from(intervals: list, s: float) -> float:
         if s < b:
             return a
     return s
+
+
+def _clip(planes, origin, u, lo: float, hi: float) -> tuple[float, float]:
+    """(lo, hi) cut down to the s of ``origin + s u`` on the free side of every plane (h + n . x > 0)."""
+    ox, oy, oz = origin.tolist()
+    ux, uy, uz = u.tolist()
+    for nx, ny, nz, h in planes:
+        a = h + nx * ox + ny * oy + nz * oz  # the plane's value at s = 0
+        b = nx * ux + ny * uy + nz * uz  # ... and its rate along the path
+        if b > 0.0:
+            lo = max(lo, -a / b)
+        elif b < 0.0:
+            hi = min(hi, a / -b)
+        elif a <= 0.0:
+            return lo, lo
+    return lo, hi
 
 
 def _finite3(v) -> bool:
@@ -605,18 +642,37 @@ class VirtualCmm:
         least QUERY_REACH_MIN: nearer than that a query costs the same whatever its reach)."""
         return min(remaining, self._pair_guess, max(QUERY_REACH_MIN, NEED_FACTOR * need))
 
-    def _pair_clearance(self, q, reach: float):
-        """Tool-to-part clearance with the axes at ``q``; remembered as a certificate."""
+    def _pair_clearance(self, q, u, reach: float):
+        """Tool-to-part clearance with the axes at ``q``; remembered as a certificate.
+
+        Returns (clearance, how far the axes are certified to move from ``q`` along the unit
+        ``u``, how far along ``-u``): the ball of the pairs the query measured (at most its reach)
+        cut by the planes of the tip's exact pairs (machine.contact.clearance), so a pair the
+        path runs parallel to (the table under the tip) does not shorten the step.
+        """
         self._set_axes(q)
-        cl = clearance(self.station, self._query(), reach)
+        cl = clearance(self.station, self._query(), reach, tip_planes=True)
         if math.isfinite(cl.distance):
-            c = cl.distance
-            self._pair_guess = min(max(QUERY_REACH_MIN, QUERY_REACH_FACTOR * c), MAX_STEP)
+            self._pair_guess = min(max(QUERY_REACH_MIN, QUERY_REACH_FACTOR * cl.distance), MAX_STEP)
         else:  # nothing within reach: look twice as far next time
-            c = reach
             self._pair_guess = min(max(self._pair_guess, 2.0 * reach), MAX_STEP)
-        self._pair_store().add(q, c)
-        return cl, c
+        ball = min(cl.others, reach)
+        ahead = behind = ball
+        planes = []
+        if cl.distance > CRASH_TOLERANCE:
+            for n, d in cl.planes:
+                free = d - PLANE_MARGIN
+                rate = float(n @ u)  # the plane's value grows at this rate along u
+                if rate < 0.0:
+                    ahead = min(ahead, free / -rate)
+                elif rate > 0.0:
+                    behind = min(behind, free / rate)
+                nx, ny, nz = n.tolist()
+                planes.append((nx, ny, nz, free - float(n @ q)))
+        else:  # touching: no planes, the distance is the certificate
+            ahead = behind = ball = max(cl.distance, 0.0) if math.isfinite(cl.distance) else reach
+        self._pair_store().add(q, ball, tuple(planes))
+        return cl, ahead, behind
 
     def _tip_gap(self, p_M, reach: float):
         """(hit, gap = distance - r_tip) of the tip at ``p_M``; remembered as a certificate."""
@@ -693,7 +749,7 @@ class VirtualCmm:
                 # it need look no further than the remembered chords leave uncertified (a little
                 # more, so the two overlap): a pair query costs more the farther it looks
                 need = length - _covered_to(pair_cover, 0.0)
-                cl, c = self._pair_clearance(q1, self._pair_reach(length, need) + 1e-6)
+                cl, _, c = self._pair_clearance(q1, u, self._pair_reach(length, need) + 1e-6)
                 if cl.distance > CRASH_TOLERANCE:
                     pair_back = length - c
             if tip_back == math.inf:
@@ -716,16 +772,24 @@ class VirtualCmm:
                     pair_front = known
             if s >= pair_front and s < pair_back:
                 q = q0 + u * s
-                cl, c = self._pair_clearance(q, self._pair_reach(length - s, pair_back - s) + 1e-6)
+                cl, c, _ = self._pair_clearance(q, u, self._pair_reach(length - s, pair_back - s) + 1e-6)
                 if cl.distance <= CRASH_TOLERANCE:
-                    s_stop = max(s_safe, s - STOP_BACKOFF)
-                    if s_stop > s_safe:
-                        # Distances to convex meshes (FCL's GJK) can be ~20 um too large near
-                        # contact, so the last step may have overshot: keep the backed-off stop
-                        # only if it is free itself, else stop at the last certified point.
+                    # Distances to convex meshes (FCL's GJK) can be ~20 um too large near
+                    # contact, so the last step may have overshot: keep the backed-off stop only
+                    # if it is free itself, else stop at the last certified point.  When the
+                    # touching pair is one Drake measures exactly (the tip on a tip plane, which
+                    # can take the step to the contact at once on a grazing approach, where the
+                    # pose STOP_BACKOFF back along the path may still touch), back off twice as
+                    # far each time instead.
+                    exact = cl.others > cl.distance
+                    back = STOP_BACKOFF
+                    s_stop = max(s_safe, s - back)
+                    while s_stop > s_safe:
                         self._set_axes(q0 + u * s_stop)
-                        if clearance(self.station, self._query(), 1e-3).distance <= CRASH_TOLERANCE:
-                            s_stop = s_safe
+                        if clearance(self.station, self._query(), 1e-3).distance > CRASH_TOLERANCE:
+                            break
+                        back *= 2.0
+                        s_stop = max(s_safe, s - back) if exact else s_safe
                     self._stop_at(q0 + u * s_stop, s_stop, speed)
                     raise self._crash(cl.tool_body, cl.part_body, cl.tool_geometry, cl.part_geometry)
                 pair_front = s + c

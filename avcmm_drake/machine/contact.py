@@ -66,6 +66,10 @@ class Clearance:
     tool_id: object = None  # GeometryId of the tool-side geometry of the closest pair
     part_id: object = None  # GeometryId of the part-side one
     station: object = field(default=None, repr=False, compare=False)
+    # clearance(tip_planes=True): the tip's exact pairs as (unit normal in M from the shape to
+    # the tip, distance [m]), and the smallest distance of the other pairs [m] (inf: none)
+    planes: tuple = ()
+    others: float = math.inf
 
     @cached_property
     def _labels(self) -> tuple[str, str, str, str]:
@@ -319,20 +323,67 @@ def _edge(a, r_solid, void):
     return d, v / d
 
 
-def clearance(station, query_object, max_distance: float) -> Clearance:
-    """Smallest distance between unfiltered tool and part crash geometries within ``max_distance``."""
+def clearance(station, query_object, max_distance: float, *, tip_planes: bool = False) -> Clearance:
+    """Smallest distance between unfiltered tool and part crash geometries within ``max_distance``.
+
+    With ``tip_planes``, the pairs of the stylus tip ball with a box, sphere, cylinder, capsule or
+    half space are also returned as planes (:attr:`Clearance.planes`) and left out of
+    :attr:`Clearance.others`: Drake computes those pairs exactly (the ball centre's distance to
+    the shape, less the radius), and a convex shape's distance function lies above its tangent
+    plane, so the tip stays clear of such a shape while ``d + n . delta > 0`` (``delta``: the
+    tip's displacement, n: the unit normal from the shape to the tip).  Moving along a face (the
+    table below a horizontal move) such a pair then never limits the step, as a ball of radius
+    ``d`` would.
+    """
     pairs = query_object.ComputeSignedDistancePairwiseClosestPoints(max_distance)
     if not pairs:
         return Clearance(math.inf)
     if len(pairs) == 1:
         closest = pairs[0]
         d = closest.distance
+        distances = [d]
     else:
         distances = [p.distance for p in pairs]
         d = min(distances)
         closest = pairs[distances.index(d)]  # the first of equals, as min(pairs, key=...) picks
     a = closest.id_A
     b = closest.id_B
-    if a not in station.handles()["tool_id_set"]:
+    h = station.handles()
+    if a not in h["tool_id_set"]:
         a, b = b, a
-    return Clearance(float(d), a, b, station)
+    if not tip_planes:
+        return Clearance(float(d), a, b, station)
+    tip, exact = _tip_plane_shapes(station)
+    planes, others = [], math.inf
+    for pair, dist in zip(pairs, distances, strict=True):
+        id_a, id_b = pair.id_A, pair.id_B
+        if id_a == tip and id_b in exact:
+            sign = 1.0  # nhat_BA points from the shape to the tip
+        elif id_b == tip and id_a in exact:
+            sign = -1.0
+        else:
+            others = min(others, dist)
+            continue
+        n_M = h["R_MW"] @ (sign * np.asarray(pair.nhat_BA_W))
+        if math.isfinite(float(n_M @ n_M)):
+            planes.append((n_M, float(dist)))
+        else:  # no normal (touching): only the distance counts
+            others = min(others, dist)
+    return Clearance(float(d), a, b, station, planes=tuple(planes), others=float(others))
+
+
+def _tip_plane_shapes(station):
+    """(the tip's geometry id, the part geometries Drake measures exactly against it) of a station."""
+    h = station.handles()
+    known = h.get("_tip_plane_shapes")
+    if known is None:
+        from pydrake.geometry import Box, Capsule, Cylinder, HalfSpace, Sphere
+
+        inspector = h["inspector"]
+        tip = h["tip_id"]
+        exact = set()
+        if isinstance(inspector.GetShape(tip), Sphere):
+            exact = {g for g in h["part_ids"]
+                     if isinstance(inspector.GetShape(g), (Box, Capsule, Cylinder, HalfSpace, Sphere))}
+        known = h["_tip_plane_shapes"] = (tip, exact)
+    return known
