@@ -5,7 +5,8 @@ Printed side by side, measured in the same run (no visualisation):
 - the median wall time of one ``VirtualCmm.probe`` hit (approach move, search at
   measuring speed with the exact contact, retract) on the ring-gauge bore
   (target <= 0.5 ms), in a long run (later hits reuse remembered clearance balls) and
-  on a fresh machine for every hit (cold); and the same hit by the fixed-step engine a
+  on a fresh machine for every hit (cold; with the tool-part and tip distance queries a cold
+  hit makes, counted on the machine's query calls); and the same hit by the fixed-step engine a
   competent user would write (``FixedStepCmm``): the axes advance in fixed steps with a
   full collision query at each (``HasCollisions`` over the crash geometry and the tip's
   distance to the contact surfaces), 1 mm steps while the tip is more than 1 mm from
