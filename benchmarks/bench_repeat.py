@@ -52,8 +52,9 @@ def rates(qualified: bool):
     engine = estimate_uncertainty(batch, method="repeat-engine", trials=ENGINE_TRIALS, repeat=run, **kw)
     t_engine = time.perf_counter() - t0
     t0 = time.perf_counter()
-    for _ in range(ENGINE_TRIALS):
-        cmm.replay(program)
+    with cmm.session_errors.paused():  # the engine alone: the session machine measures nothing
+        for _ in range(ENGINE_TRIALS):
+            cmm.replay(program)
     t_bare = time.perf_counter() - t0
     t0 = time.perf_counter()
     run.batched()
