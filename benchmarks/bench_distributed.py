@@ -3,9 +3,11 @@
 Printed, measured in the same run on the FN503 ring-gauge measurement with its full
 error model (examples/scenarios/fn503_ring_gauge_errors.yaml):
 
-- the repeat method (every trial re-runs the program through the engine, one task per
-  trial, each worker building its own engine once): ``REPEAT_TRIALS`` trials serially in
-  this process, then on a local cluster of 1 and of 2 worker processes;
+- the per-trial repeat method (``repeat-engine``: every trial re-runs the program through the
+  engine, one task per trial, each worker building its own engine once) with ``ENGINE_TRIALS``
+  trials, and the batched repeat method (``repeat``: chunks of 1000 trials re-solved at once,
+  one task per chunk) with ``REPEAT_TRIALS`` trials, serially in this process, then on a local
+  cluster of 1 and of 2 worker processes (each warmed up first, so its engine is built);
 - the reuse method, ``REUSE_TRIALS`` trials in chunks of 10 000, the same way.
 
 - the ring-gauge study (thesis chapter 6) reduced to ``RING_SETUPS`` setups in quick mode
@@ -37,7 +39,8 @@ from avcmm_drake.program import InspectionProgram
 from avcmm_drake.systems.contacts import contact_batch
 
 ROOT = Path(__file__).resolve().parents[1]
-REPEAT_TRIALS = 200
+ENGINE_TRIALS = 200
+REPEAT_TRIALS = 100_000
 REUSE_TRIALS = 400_000
 RING_SETUPS = (1, 6, 11, 16, 3, 8, 13, 18)
 RING_BUDGET = 1000
@@ -101,6 +104,8 @@ def main() -> None:
     measurand = CircleMeasurand(normal=np.array(step.nominal[3:6]), plane_point=batch.tip_center[0],
                                 tip_radius=program.stylus.tip_diameter / 2)
     model = build_error_model(scenario.errors, scenario.cmm.type)
+    engine = dict(error_model=model, measurand=measurand, method="repeat-engine", trials=ENGINE_TRIALS, seed=1,
+                  keep_samples=True)
     repeat = dict(error_model=model, measurand=measurand, method="repeat", trials=REPEAT_TRIALS, seed=1,
                   keep_samples=True)
     reuse = dict(error_model=model, measurand=measurand, trials=REUSE_TRIALS, seed=1, keep_samples=True)
@@ -110,7 +115,9 @@ def main() -> None:
         r = estimate_uncertainty(batch, **kw)
         return time.perf_counter() - t0, r.monte_carlo.samples
 
-    t_serial, ref = timed(**repeat, repeat=repeat_runner(cmm, program, model, "bore"))
+    run = repeat_runner(cmm, program, model, "bore")
+    t_eng_serial, ref_eng = timed(**engine, repeat=run)
+    t_serial, ref = timed(**repeat, repeat=run)
     t_reuse_serial, ref_reuse = timed(**reuse)
     rows = []
     for workers in (1, 2):
@@ -118,22 +125,25 @@ def main() -> None:
         with open_executor(workers, force_cluster=True) as ex:
             start = time.perf_counter() - t0
             task = RepeatTask(scenario, program, "bore")
-            timed(**{**repeat, "trials": 20}, repeat=task, executor=ex)  # each worker builds its engine
+            # warm-up: enough chunks that every worker builds its engine and batched solver
+            timed(**{**repeat, "trials": 8000}, repeat=task, executor=ex)
+            t_eng, s_eng = timed(**engine, repeat=task, executor=ex)
             t_rep, s_rep = timed(**repeat, repeat=task, executor=ex)
             t_reu, s_reu = timed(**reuse, executor=ex)
-        if not (np.array_equal(s_rep, ref) and np.array_equal(s_reu, ref_reuse)):
+        if not (np.array_equal(s_eng, ref_eng) and np.array_equal(s_rep, ref) and np.array_equal(s_reu, ref_reuse)):
             raise SystemExit(f"{workers} worker(s) gave other numbers than the serial run")
-        rows.append((workers, t_rep, t_reu, start))
-    print(f"repeat method, {REPEAT_TRIALS} trials: serial in-process {t_serial:6.2f} s "
-          f"({REPEAT_TRIALS / t_serial:5.1f} trials/s)")
-    for workers, t_rep, _, start in rows:
-        print(f"  Dask, {workers} worker(s)          : {t_rep:6.2f} s ({REPEAT_TRIALS / t_rep:5.1f} trials/s; "
-              f"cluster start {start:.1f} s not counted)")
-    print(f"  speed-up 2 workers / 1 worker : {rows[0][1] / rows[1][1]:5.2f} x")
+        rows.append((workers, t_eng, t_rep, t_reu, start))
+    for label, n, t_ser, col in (("per-trial repeat method (repeat-engine)", ENGINE_TRIALS, t_eng_serial, 1),
+                                 ("batched repeat method (repeat)", REPEAT_TRIALS, t_serial, 2)):
+        print(f"{label}, {n:,} trials: serial in-process {t_ser:6.2f} s ({n / t_ser:8.1f} trials/s)")
+        for r in rows:
+            print(f"  Dask, {r[0]} worker(s)          : {r[col]:6.2f} s ({n / r[col]:8.1f} trials/s; "
+                  f"cluster start {r[4]:.1f} s not counted)")
+        print(f"  speed-up 2 workers / 1 worker : {rows[0][col] / rows[1][col]:5.2f} x")
     print(f"reuse method, {REUSE_TRIALS:,} trials: serial {t_reuse_serial:6.2f} s")
-    for workers, _, t_reu, _ in rows:
-        print(f"  Dask, {workers} worker(s)          : {t_reu:6.2f} s")
-    print(f"  speed-up 2 workers / 1 worker : {rows[0][2] / rows[1][2]:5.2f} x")
+    for r in rows:
+        print(f"  Dask, {r[0]} worker(s)          : {r[3]:6.2f} s")
+    print(f"  speed-up 2 workers / 1 worker : {rows[0][3] / rows[1][3]:5.2f} x")
     print("samples identical bit for bit: serial, 1 worker, 2 workers")
     ring_study()
 

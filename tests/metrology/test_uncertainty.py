@@ -508,3 +508,45 @@ def test_counts_returned_with_the_chunks_are_summed_over_the_evaluated_chunks():
         root = root_seed_sequence(4)
         assert got.counts["positive"] == sum(int(np.sum(plain(chunk_stream(root, c), 1000) > 0)) for c in range(3))
     assert ref.counts is None
+
+
+def test_an_executor_of_other_processes_gets_the_simulation_pickled_once_per_run(monkeypatch):
+    # an executor that, like a process pool or Dask, pickles every task's arguments: the run's
+    # simulate (a closure over its data) is serialised once, each "worker" unpickles it once per
+    # run, and the values are those of the serial run bit for bit
+    import pickle
+    from concurrent.futures import Executor, Future
+
+    from avcmm_drake.metrology.uncertainty import core
+
+    data = np.linspace(1.0, 2.0, 5)
+
+    def simulate(rng, m):
+        return rng.normal(0.0, 1.0, (m, 5)) @ data
+
+    class PicklingExecutor(Executor):
+        tasks = 0
+
+        def submit(self, fn, *args):
+            PicklingExecutor.tasks += 1
+            fn, args = pickle.loads(pickle.dumps((fn, args)))  # what crosses to another process
+            f = Future()
+            f.set_result(fn(*args))
+            return f
+
+    shipped = []
+    real = core._Shipped.__init__
+    monkeypatch.setattr(core._Shipped, "__init__", lambda self, s: shipped.append(self) or real(self, s))
+    monkeypatch.setattr(core, "_SHIPPED", {})
+    loads = []
+    real_loads = pickle.loads
+    monkeypatch.setattr(pickle, "loads", lambda b: loads.append(bytes(b)) or real_loads(b))
+    ref = monte_carlo_simulation(simulate, trials=5000, seed=3, chunk=1000, keep_samples=True)
+    got = monte_carlo_simulation(simulate, trials=5000, seed=3, chunk=1000, keep_samples=True,
+                                 executor=PicklingExecutor())
+    np.testing.assert_array_equal(got.samples, ref.samples)
+    assert PicklingExecutor.tasks == 4  # the first chunk runs here, the other four as tasks
+    assert len(shipped) == 1  # pickled once for the run
+    # each task's envelope is unpickled (4), the simulation's own bytes once (cached by the run's token)
+    assert sum(b == shipped[0].payload for b in loads) == 1 and len(loads) == 5
+    assert list(core._SHIPPED) == [shipped[0].token]

@@ -219,6 +219,44 @@ def _draw_chunk(simulate, root, size: int, c: int):
     return simulate(chunk_stream(root, c), size, c)
 
 
+#: Simulations unpickled in this (worker) process, by the run's token; the last few runs only.
+_SHIPPED: dict = {}
+_SHIPPED_KEEP = 4
+
+
+class _Shipped:
+    """A run's ``simulate`` serialised once, for an executor in other processes.
+
+    An executor pickles every task's arguments: a simulation that carries its error model and
+    contacts (a closure, so cloudpickle walks it) cost 12.7 ms per task to pickle (FN503 ring,
+    full error model, measured), more than a batched chunk's work.  This holds the bytes, pickled
+    once; each worker process unpickles them once per run (cached by ``token``) and reuses the
+    object for every chunk of the run.  The values are the same: the same function on the same
+    streams.
+    """
+
+    def __init__(self, simulate):
+        import uuid
+
+        try:
+            import cloudpickle as dumper  # closures and local functions (what Dask uses)
+        except ImportError:  # pragma: no cover - dask brings cloudpickle
+            import pickle as dumper
+        self.name = simulate.name
+        self.token = uuid.uuid4().hex
+        self.payload = dumper.dumps(simulate)
+
+    def __call__(self, rng, size: int, c: int):
+        fn = _SHIPPED.get(self.token)
+        if fn is None:
+            import pickle
+
+            fn = _SHIPPED[self.token] = pickle.loads(self.payload)
+            while len(_SHIPPED) > _SHIPPED_KEEP:
+                _SHIPPED.pop(next(iter(_SHIPPED)))
+        return fn(rng, size, c)
+
+
 class _ChunkEvaluator:
     """Draws and evaluates whole chunks, checks shapes, hands out trial ranges."""
 
@@ -227,6 +265,7 @@ class _ChunkEvaluator:
         self.root = root
         self.chunk = chunk
         self.executor = executor
+        self._shipped = None  # simulate pickled once for an executor of other processes
         self.n_outputs: int | None = None  # None: 1-D output; fixed by the first chunk
         self._known = False
         self._cache: tuple[int, np.ndarray] | None = None  # last, partly used chunk
@@ -241,6 +280,14 @@ class _ChunkEvaluator:
             for name, value in counts.items():
                 total[name] = total.get(name, 0) + int(value)
         return total
+
+    def _remote(self):
+        """What the executor's tasks call: ``simulate`` itself in threads, else pickled once (:class:`_Shipped`)."""
+        if isinstance(self.executor, ThreadPoolExecutor):
+            return self.simulate
+        if self._shipped is None:
+            self._shipped = _Shipped(self.simulate)
+        return self._shipped
 
     def _evaluate(self, c: int) -> np.ndarray:
         return self._check(c, *_draw_chunk(self.simulate, self.root, self.chunk, c))
@@ -314,7 +361,7 @@ class _ChunkEvaluator:
                 for c in todo:
                     take(c, self._evaluate(c))
             else:
-                futures = [self.executor.submit(_draw_chunk, self.simulate, self.root, size, c) for c in todo]
+                futures = [self.executor.submit(_draw_chunk, self._remote(), self.root, size, c) for c in todo]
                 try:
                     for c, f in zip(todo, futures, strict=True):
                         take(c, self._check(c, *f.result()))
