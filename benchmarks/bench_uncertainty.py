@@ -46,7 +46,7 @@ def sphere_case():
 
 def repeat_benchmark(trials: int = 200):
     """Repetition method: the whole 4-point program re-run through the station per trial (no view),
-    beside the same number of bare program replays (no errors, no fit)."""
+    beside the same number of bare program replays (no errors, no fit, the session machine paused)."""
     from avcmm_drake.estimate import repeat_runner
 
     sc = ring_scenario(1)
@@ -63,8 +63,9 @@ def repeat_benchmark(trials: int = 200):
                          repeat=run)
     t_rep = time.perf_counter() - t0
     t0 = time.perf_counter()
-    for _ in range(trials):
-        cmm.replay(program)
+    with cmm.session_errors.paused():  # the engine alone: the session machine measures nothing
+        for _ in range(trials):
+            cmm.replay(program)
     t_bare = time.perf_counter() - t0
     print(f"repeat-engine method (per trial; batched: bench_repeat.py), 4-point ring, full FN503/TP2 model: "
           f"{trials / t_rep:6.0f} trials/s   bare replays: "
