@@ -148,18 +148,21 @@ def interp_weights(grid: np.ndarray, q, where: str, mode: str = "linear"):
     ([0, 1], [1, 2], [0.25, 1.0])
     """
     q = np.asarray(q, dtype=float)
-    if not np.all(np.isfinite(q)):
-        raise ValueError(f"{where}: position contains NaN or inf")
     lo, hi = grid[0], grid[-1]
-    outside = (q < lo - GRID_TOLERANCE) | (q > hi + GRID_TOLERANCE)
-    if np.any(outside):
+    # One reduction pair checks both NaN (min/max propagate it, the comparisons fail) and the range;
+    # the messages are built only on failure.
+    if q.size and not (q.min() >= lo - GRID_TOLERANCE and q.max() <= hi + GRID_TOLERANCE):
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{where}: position contains NaN or inf")
+        outside = (q < lo - GRID_TOLERANCE) | (q > hi + GRID_TOLERANCE)
         bad = q[outside].flat[0]
         raise ValueError(
             f"{where} = {bad:.9g} m is outside the grid [{lo:.9g}, {hi:.9g}] m (the positions asked for "
             f"span {q.min():.9g}..{q.max():.9g} m, {np.count_nonzero(outside)} of {q.size} outside)"
         )
-    qc = np.clip(q, lo, hi)
-    i0 = np.clip(np.searchsorted(grid, qc, side="right") - 1, 0, grid.size - 2)
+    # np.minimum/np.maximum give np.clip's values without its Python wrapper (small batches).
+    qc = np.minimum(np.maximum(q, lo), hi)
+    i0 = np.minimum(np.maximum(np.searchsorted(grid, qc, side="right") - 1, 0), grid.size - 2)
     i1 = i0 + 1
     w = (qc - grid[i0]) / (grid[i1] - grid[i0])
     if mode == "linear":
@@ -232,8 +235,10 @@ def draw_realization(rng: np.random.Generator, trials) -> SeededRealization:
 def blocks(realization: SeededRealization, chunk: int):
     """Yield ``(start, stop, Generator)`` for consecutive blocks of ``chunk`` trials."""
     n_blocks = -(-realization.trials // chunk)
-    seqs = np.random.SeedSequence(list(realization.seed)).spawn(n_blocks)
-    for b, seq in enumerate(seqs):
+    entropy = list(realization.seed)
+    for b in range(n_blocks):
+        # SeedSequence(entropy).spawn(n)[b], built directly (the parent is never used)
+        seq = np.random.SeedSequence(entropy, spawn_key=(b,))
         start = b * chunk
         yield start, min(start + chunk, realization.trials), np.random.default_rng(seq)
 

@@ -119,6 +119,10 @@ AXIS_COMPONENTS: dict[str, tuple[str, ...]] = {
     a: tuple(f"d{i}_{a}" for i in _AXES) + tuple(f"e{i}_{a}" for i in _AXES) for a in _AXES
 }
 SQUARENESS: tuple[str, ...] = ("sxy", "sxz", "syz")
+# column indices (into COMPONENTS) of each axis's six components and of the squareness errors
+_AXIS_COLS = {a: np.array([_INDEX[n] for n in AXIS_COMPONENTS[a]]) for a in _AXES}
+_SQ_COLS = np.array([_INDEX[n] for n in SQUARENESS])
+_AXIS_COLS_ALL = np.concatenate([_AXIS_COLS[a] for a in _AXES])  # the 18, axis after axis
 
 # kinematic type -> (tool-side axes base->probe, work-side axes base->M)
 _CHAINS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -349,15 +353,22 @@ def sensitivity(kinematic_type: str, xyz, probe_offset) -> np.ndarray:
     q = _points("xyz", xyz)
     p = np.broadcast_to(_points("probe_offset", probe_offset), q.shape)
     S = np.zeros(q.shape[:-1] + (3, 21))
-    eye = np.eye(3)
 
     def add(axis: str, sign: float, r: np.ndarray, factor: float):
         # d(t_j + eps_j x r) / dc, times factor (+1 tool side, -1 work side)
         for i in _AXES:
-            col = eye[_AX[i]] * (sign if i == axis else 1.0)
-            S[..., :, _INDEX[f"d{i}_{axis}"]] += factor * col
-            # d(eps x r)/d eps_i = e_i x r
-            S[..., :, _INDEX[f"e{i}_{axis}"]] += factor * np.cross(eye[_AX[i]], r)
+            # d(t_j)/d delta_i(j) = e_i (times s_j along the carriage's own axis)
+            S[..., _AX[i], _INDEX[f"d{i}_{axis}"]] += factor * (sign if i == axis else 1.0)
+        # d(eps x r)/d eps_i = e_i x r, written out (np.cross costs ~30 us per call on small
+        # inputs): e_x x r = (0, -r_z, r_y), e_y x r = (r_z, 0, -r_x), e_z x r = (-r_y, r_x, 0).
+        fr = factor * r
+        ex, ey, ez = (_INDEX[f"e{i}_{axis}"] for i in _AXES)
+        S[..., 1, ex] -= fr[..., 2]
+        S[..., 2, ex] += fr[..., 1]
+        S[..., 0, ey] += fr[..., 2]
+        S[..., 2, ey] -= fr[..., 0]
+        S[..., 0, ez] -= fr[..., 1]
+        S[..., 1, ez] += fr[..., 0]
         for carriage, name, direction in _SQUARENESS_TERMS:
             if carriage == axis:
                 S[..., direction, _INDEX[name]] -= factor * q[..., _AX[axis]]
@@ -370,6 +381,23 @@ def sensitivity(kinematic_type: str, xyz, probe_offset) -> np.ndarray:
         r[..., _AX[axis]] += q[..., _AX[axis]]
         add(axis, -1.0, r, -1.0)
     return S
+
+
+def _sensitivity_basis(kinematic_type: str) -> np.ndarray:
+    """(7, 63) matrix B with ``sensitivity(xyz, probe_offset).reshape(-1, 63) == [1, p, q] @ B``.
+
+    :func:`sensitivity` is affine in ``(probe_offset, xyz)``: each entry is a constant, ``±p_j``,
+    ``±(p_j + q_j)`` or ``-q_j`` (one lever arm per entry).  Row 0 of B is its value at zero,
+    row 1 + k its change for a unit ``p_k`` (k < 3) or ``q_{k-3}``, found by evaluating
+    :func:`sensitivity` itself, so there is one implementation of the chain.  The product
+    reproduces it exactly: the coefficients are 0 and ±1 and each entry sums at most two
+    non-zero terms.
+    """
+    u = np.vstack([np.zeros(6), np.eye(6)])  # rows: zero, unit p_x..p_z, unit q_x..q_z
+    S = sensitivity(kinematic_type, u[:, 3:], u[:, :3]).reshape(7, 63)
+    B = np.vstack([S[0], S[1:] - S[0]])
+    B.setflags(write=False)
+    return B
 
 
 # --------------------------------------------------------------------------- tables
@@ -449,6 +477,15 @@ class ParametricTables:
             _check_values(v[None], f"{src}: {name}", SQUARENESS, name.endswith("std"))
             v.setflags(write=False)
             set_(self, name, v)
+        # mean and std of the three axes side by side, (3, nodes of the longest grid, 12), so the
+        # interpolation gathers all axes at once (rows past an axis's grid are never indexed)
+        m_max = max(grid[a].size for a in _AXES)
+        stack = np.zeros((3, m_max, 12))
+        for k, a in enumerate(_AXES):
+            stack[k, : grid[a].size, :6] = mean[a]
+            stack[k, : grid[a].size, 6:] = std[a]
+        stack.setflags(write=False)
+        set_(self, "_stack", stack)
 
     def axis_weights(self, axis: str, q):
         """Interpolation nodes and weights of readout ``q`` (m) on the grid of ``axis``."""
@@ -474,17 +511,21 @@ class ParametricTables:
             If a readout is outside the travel tabulated for its axis.
         """
         q = _points("xyz", xyz)
+        return self._stats(q, {a: self.axis_weights(a, q[..., _AX[a]]) for a in _AXES})
+
+    def _stats(self, q: np.ndarray, weights) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`stats` of validated readouts ``q`` from their :meth:`axis_weights` (by axis)."""
         mean = np.empty(q.shape[:-1] + (21,))
         std = np.empty_like(mean)
-        for a in _AXES:
-            i0, i1, w = self.axis_weights(a, q[..., _AX[a]])
-            cols = [_INDEX[n] for n in AXIS_COMPONENTS[a]]
-            w = w[..., None]
-            mean[..., cols] = (1 - w) * self.mean[a][i0] + w * self.mean[a][i1]
-            std[..., cols] = (1 - w) * self.std[a][i0] + w * self.std[a][i1]
-        sq = [_INDEX[n] for n in SQUARENESS]
-        mean[..., sq] = self.squareness_mean
-        std[..., sq] = self.squareness_std
+        i0, i1, w = (np.stack([weights[a][k] for a in _AXES], axis=-1) for k in range(3))  # (..., 3)
+        axis = np.arange(3)
+        w = w[..., None]
+        v = (1 - w) * self._stack[axis, i0] + w * self._stack[axis, i1]  # (..., 3, 12)
+        lead = q.shape[:-1]
+        mean[..., _AXIS_COLS_ALL] = v[..., :6].reshape(lead + (18,))
+        std[..., _AXIS_COLS_ALL] = v[..., 6:].reshape(lead + (18,))
+        mean[..., _SQ_COLS] = self.squareness_mean
+        std[..., _SQ_COLS] = self.squareness_std
         return mean, std
 
     @classmethod
@@ -670,6 +711,8 @@ class ParametricErrors:
         self.correlation = correlation
         self.correlation_length = float(correlation_length)
         self.method = method
+        # sensitivity(kinematic_type, q, p) as one small matrix product (evaluated per batch)
+        self._S_basis = _sensitivity_basis(kinematic_type)
         if correlation == "per_machine":
             self._sqrt = {a: se_sqrt(tables.grid[a], self.correlation_length) for a in _AXES}
 
@@ -689,19 +732,24 @@ class ParametricErrors:
     def _plan(self, q: np.ndarray):
         """Per-axis interpolated means and the maps from normal deviates to contacts."""
         t = self.tables
-        mean, std = t.stats(q)
+        # q comes from a validated ContactBatch: the weights of each axis are found once, for
+        # the interpolated statistics and for the Gaussian-process map.
+        weights = {a: t.axis_weights(a, q[:, _AX[a]]) for a in _AXES}
+        mean, std = t._stats(q, weights)
         if self.correlation == "independent":
             return mean, std
         plan = {}
+        rows = np.arange(q.shape[0])
         for a in _AXES:
-            i0, i1, w = t.axis_weights(a, q[:, _AX[a]])
+            i0, i1, w = weights[a]
             # value_k(q_n) = mean + sum_i A[k, n, i] z[t, i, k], with
             # A = W (n x m) . diag(std_k) . L (m x r)
             W = np.zeros((q.shape[0], t.grid[a].size))
-            np.add.at(W, (np.arange(q.shape[0]), i0), 1 - w)
-            np.add.at(W, (np.arange(q.shape[0]), i1), w)
+            # one entry per row in each assignment (rows are distinct): np.add.at's sums
+            W[rows, i0] += 1 - w
+            W[rows, i1] += w
             A = np.einsum("nj,jk,ji->kin", W, t.std[a], self._sqrt[a])  # (6, r, n)
-            plan[a] = ([_INDEX[k] for k in AXIS_COMPONENTS[a]], A)
+            plan[a] = (_AXIS_COLS[a], A)
         return mean, plan
 
     def _block_components(self, rng, trials: int, q: np.ndarray, plan) -> np.ndarray:
@@ -718,7 +766,7 @@ class ParametricErrors:
             c[..., cols] += np.matmul(z, A).transpose(1, 2, 0)
         t = self.tables
         sq = t.squareness_std * rng.standard_normal((trials, 3))
-        c[..., [_INDEX[k] for k in SQUARENESS]] += sq[:, None, :]
+        c[..., _SQ_COLS] += sq[:, None, :]
         return c
 
     def _streams(self, realization: SeededRealization, q: np.ndarray):
@@ -748,7 +796,10 @@ class ParametricErrors:
         out = np.empty((realization.trials, contacts.n, 3))
         plan = self._plan(q)
         if self.method == "first_order":
-            St = sensitivity(self.kinematic_type, q, p).transpose(0, 2, 1)  # (n, 21, 3)
+            # sensitivity(self.kinematic_type, q, p), from the basis made at construction
+            u = np.empty((q.shape[0], 7))
+            u[:, 0], u[:, 1:4], u[:, 4:] = 1.0, p, q
+            St = (u @ self._S_basis).reshape(-1, 3, 21).transpose(0, 2, 1)  # (n, 21, 3)
         for start, stop, rng in self._streams(realization, q):
             c = self._block_components(rng, stop - start, q, plan)
             if self.method == "first_order":

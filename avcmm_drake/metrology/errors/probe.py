@@ -156,15 +156,10 @@ def probe_rotation(a_deg, b_deg) -> np.ndarray:
     b = np.deg2rad(np.asarray(b_deg, dtype=float))
     a, b = np.broadcast_arrays(a, b)
     ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
-    zero = np.zeros_like(a)
-    T = np.stack(
-        [
-            np.stack([ca * cb, -sb, -sa * cb], axis=-1),
-            np.stack([ca * sb, cb, -sa * sb], axis=-1),
-            np.stack([sa, zero, ca], axis=-1),
-        ],
-        axis=-2,
-    )
+    T = np.empty(a.shape + (3, 3))  # entry by entry (nested np.stack is slow for small inputs)
+    T[..., 0, 0], T[..., 0, 1], T[..., 0, 2] = ca * cb, -sb, -sa * cb
+    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2] = ca * sb, cb, -sa * sb
+    T[..., 2, 0], T[..., 2, 1], T[..., 2, 2] = sa, 0.0, ca
     return T
 
 
@@ -316,6 +311,7 @@ class ProbeErrorMap:
     _offset: np.ndarray = field(init=False, repr=False)
     _mean_flat: np.ndarray = field(init=False, repr=False)
     _std_flat: np.ndarray = field(init=False, repr=False)
+    _brackets: tuple = field(init=False, repr=False)
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -413,6 +409,17 @@ class ProbeErrorMap:
         set_(self, "_offset", np.concatenate([[0], np.cumsum([x.size for x in lons])]))
         set_(self, "_mean_flat", np.concatenate(means))
         set_(self, "_std_flat", np.concatenate(stds))
+        # per ring, the longitudes extended by one node across the seam on each side and the
+        # (flat) node indices they stand for: bracketing a query is then two look-ups
+        brackets = []
+        for ring, lon in enumerate(lons):
+            start, m = int(self._offset[ring]), lon.size
+            ext_lon = np.concatenate([[lon[m - 1] - _TWO_PI], lon, [lon[0] + _TWO_PI]])
+            ext_idx = start + np.concatenate([[m - 1], np.arange(m), [0]]).astype(np.intp)
+            ext_lon.setflags(write=False)
+            ext_idx.setflags(write=False)
+            brackets.append((ext_lon, ext_idx))
+        set_(self, "_brackets", tuple(brackets))
 
     @property
     def node_count(self) -> int:
@@ -455,38 +462,57 @@ class ProbeErrorMap:
             ``LATITUDE_TOLERANCE`` radians (and ``clamp`` is false).
         """
         lat_q = np.asarray(latitude, dtype=float).reshape(-1)
-        lon_q = _wrap_query_longitude(np.asarray(longitude, dtype=float).reshape(-1))
+        lon_q = np.asarray(longitude, dtype=float).reshape(-1)
         if lat_q.shape != lon_q.shape:
             raise ValueError(
                 f"latitude and longitude must have the same shape; got {lat_q.shape} and "
                 f"{lon_q.shape}"
             )
-        if not (np.all(np.isfinite(lat_q)) and np.all(np.isfinite(lon_q))):
-            raise ValueError(f"{self.source}: probing angles contain NaN or inf")
         lat = self.latitude
         lo, hi = lat[0], lat[-1]
-        outside = (lat_q < lo - LATITUDE_TOLERANCE) | (lat_q > hi + LATITUDE_TOLERANCE)
-        if np.any(outside) and not clamp:
-            bad = float(np.rad2deg(lat_q[np.argmax(outside)]))
-            raise ValueError(
-                f"probing direction latitude {bad:.6g} deg is outside the probe map {self.source} "
-                f"(covers {np.rad2deg(lo):g} to {np.rad2deg(hi):g} deg; a touch from below the "
-                f"probe equator has no map)"
-            )
-        lat_q = np.clip(lat_q, lo, hi)
+        # The usual case in four reductions: latitudes on the map and longitudes already in
+        # (-pi, pi] (as probing_angles returns them); NaN fails every comparison.
+        usual = lat_q.size == 0 or (
+            lat_q.min() >= lo - LATITUDE_TOLERANCE and lat_q.max() <= hi + LATITUDE_TOLERANCE
+            and lon_q.min() > -np.pi and lon_q.max() <= np.pi
+        )
+        if not usual:
+            lon_q = _wrap_query_longitude(lon_q)
+            if not (np.all(np.isfinite(lat_q)) and np.all(np.isfinite(lon_q))):
+                raise ValueError(f"{self.source}: probing angles contain NaN or inf")
+            outside = (lat_q < lo - LATITUDE_TOLERANCE) | (lat_q > hi + LATITUDE_TOLERANCE)
+            if np.any(outside) and not clamp:
+                bad = float(np.rad2deg(lat_q[np.argmax(outside)]))
+                raise ValueError(
+                    f"probing direction latitude {bad:.6g} deg is outside the probe map "
+                    f"{self.source} (covers {np.rad2deg(lo):g} to {np.rad2deg(hi):g} deg; a touch "
+                    f"from below the probe equator has no map)"
+                )
+        # np.minimum/np.maximum: np.clip's values without its Python wrapper (small batches)
+        lat_q = np.minimum(np.maximum(lat_q, lo), hi)
         r = lat.size
-        i = np.clip(np.searchsorted(lat, lat_q, side="right") - 1, 0, r - 2)
+        i = np.minimum(np.maximum(np.searchsorted(lat, lat_q, side="right") - 1, 0), r - 2)
         t = (lat_q - lat[i]) / (lat[i + 1] - lat[i])
         n = lat_q.size
         idx = np.empty((n, 4), dtype=np.intp)
         w = np.empty((n, 4))
-        for ring in np.unique(np.concatenate([i, i + 1])):
-            left, right, s = self._ring_bracket(ring, lon_q)
-            for rows, col, wr in ((i == ring, 0, 1.0 - t), (i + 1 == ring, 2, t)):
-                idx[rows, col] = left[rows]
-                idx[rows, col + 1] = right[rows]
-                w[rows, col] = wr[rows] * (1.0 - s[rows])
-                w[rows, col + 1] = wr[rows] * s[rows]
+        if n == 0:
+            return idx, w
+        # columns 0-1: the ring below (weight 1 - t), 2-3: the ring above (weight t); each ring
+        # brackets only the queries that use it, all of them at once when they share it (one
+        # contact, or a circle probed at one height)
+        for col, ring_of, wr in ((0, i, 1.0 - t), (2, i + 1, t)):
+            first = ring_of[0]
+            if np.all(ring_of == first):
+                groups = ((int(first), slice(None)),)
+            else:
+                groups = ((int(ring), ring_of == ring) for ring in np.unique(ring_of))
+            for ring, rows in groups:
+                left, right, s = self._ring_bracket(ring, lon_q[rows])
+                idx[rows, col] = left
+                idx[rows, col + 1] = right
+                w[rows, col] = wr[rows] * (1.0 - s)
+                w[rows, col + 1] = wr[rows] * s
         return idx, w
 
     def _ring_bracket(self, ring: int, lon_q: np.ndarray):
@@ -496,13 +522,14 @@ class ProbeErrorMap:
         if m == 1:
             zero = np.zeros(lon_q.shape, dtype=np.intp)
             return zero + start, zero + start, np.zeros(lon_q.shape)
-        j = np.searchsorted(lon, lon_q, side="right") - 1  # -1 .. m-1
-        left = np.where(j >= 0, j, m - 1)
-        right = np.where(j + 1 < m, j + 1, 0)
-        x0 = np.where(j >= 0, lon[left], lon[m - 1] - _TWO_PI)
-        x1 = np.where(j + 1 < m, lon[right], lon[0] + _TWO_PI)
+        # node j = searchsorted - 1 (-1 .. m-1) and j + 1, across the seam: position jj = j + 1
+        # of the extended ring is node j (node m - 1 at jj = 0, shifted by -2 pi), jj + 1 is
+        # node j + 1 (node 0 at jj = m, shifted by +2 pi)
+        ext_lon, ext_idx = self._brackets[ring]
+        jj = np.searchsorted(lon, lon_q, side="right")  # 0 .. m
+        x0, x1 = ext_lon[jj], ext_lon[jj + 1]
         s = (lon_q - x0) / (x1 - x0)
-        return left + start, right + start, s
+        return ext_idx[jj], ext_idx[jj + 1], s
 
     def mean_at(self, latitude, longitude) -> np.ndarray:
         """Interpolated ``E_p`` (metres) at probing-direction angles (radians), shape (n,)."""
@@ -783,10 +810,7 @@ class ProbeErrors:
         d_H = contacts.direction @ contacts.R_MH
         lat, lon = probing_angles(d_H, contacts.a_deg, contacts.b_deg)
         trials, n = realization.trials, contacts.n
-        setups, inverse = np.unique(
-            np.stack([contacts.stylus_length, contacts.a_deg], axis=1), axis=0, return_inverse=True
-        )
-        inverse = inverse.reshape(-1)
+        setups, inverse = _setups(contacts)
         if self.correlation == "independent":
             mean = np.zeros(n)
             std = np.zeros(n)
@@ -802,17 +826,20 @@ class ProbeErrors:
                     mean[sel] += wk * np.sum(w * m.node_mean[idx], axis=1)
                     std[sel] += wk * np.sum(w * m.node_std[idx], axis=1)
                     continue
-                nodes, local = np.unique(idx, return_inverse=True)
-                local = local.reshape(idx.shape)
+                nodes = np.unique(idx)
+                local = np.searchsorted(nodes, idx)  # np.unique's inverse: nodes is sorted
                 # (nodes, n_sel) weights, so the trials reduce with one matrix product.
                 W = np.zeros((nodes.size, sel.size))
                 np.add.at(W, (local, np.arange(sel.size)[:, None]), w)
                 values = np.empty((nodes.size, trials))
-                for c, node in enumerate(nodes):
+                for c, node in enumerate(nodes.tolist()):
                     if not self.use_std:
                         values[c] = m.node_mean[node]
                         continue
-                    stream = np.random.default_rng([realization.seed, int(k), int(node)])
+                    # np.random.default_rng([seed, k, node]) spelled out (the same stream, less
+                    # argument handling)
+                    stream = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+                        [realization.seed, int(k), node])))
                     values[c] = stream.standard_normal(trials)
                     values[c] *= m.node_std[node]
                     values[c] += m.node_mean[node]
@@ -829,6 +856,19 @@ class ProbeErrors:
         """Displacements ``E_p d`` of the tip centres, (trials, n, 3), metres, in ``M``."""
         e = self.error_along_direction(realization, contacts)
         return e[:, :, None] * contacts.direction[None, :, :]
+
+
+def _setups(contacts: ContactBatch) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct (stylus length, tilt) rows of the contacts and each contact's row index.
+
+    ``np.unique(..., axis=0, return_inverse=True)``, with the common case of a single setup
+    (every hit of one stylus and angle) answered without sorting.
+    """
+    L, A = contacts.stylus_length, contacts.a_deg
+    if L.size and np.all(L == L[0]) and np.all(A == A[0]):
+        return np.array([[L[0], A[0]]]), np.zeros(L.size, dtype=np.intp)
+    setups, inverse = np.unique(np.stack([L, A], axis=1), axis=0, return_inverse=True)
+    return setups, inverse.reshape(-1)
 
 
 def _declared_rings(text: str, where: str) -> tuple[tuple[int, ...], int]:

@@ -75,6 +75,18 @@ _LAYOUTS = {
 }
 
 
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` of (..., 3) arrays, component by component: the same products and
+    differences (hence the same bits), without np.cross's wrapper (~30 us on a few vectors)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
 @dataclass(frozen=True)
 class VolumetricMap:
     """Displacement (and optional standard deviation) on a grid over the volume.
@@ -156,10 +168,15 @@ class VolumetricMap:
         if p.ndim < 1 or p.shape[-1] != 3:
             raise ValueError(f"{self.source}: positions must have shape (..., 3); got {p.shape}")
         idx, ws = [], []
-        for k, name in enumerate("xyz"):
-            i0, i1, w = interp_weights(getattr(self, name), p[..., k], f"{self.source}: {name}")
-            idx.append(np.stack([i0, i1], axis=-1))
-            ws.append(np.stack([1 - w, w], axis=-1))
+        for k, grid in enumerate((self.x, self.y, self.z)):
+            i0, i1, w = interp_weights(grid, p[..., k], f"{self.source}: {'xyz'[k]}")
+            # (..., 2) pairs filled in place (np.stack's overhead dominates for a few contacts)
+            pair = np.empty(i0.shape + (2,), dtype=i0.dtype)
+            pair[..., 0], pair[..., 1] = i0, i1
+            weight = np.empty(w.shape + (2,))
+            weight[..., 0], weight[..., 1] = 1 - w, w
+            idx.append(pair)
+            ws.append(weight)
         w = ws[0][..., :, None, None] * ws[1][..., None, :, None] * ws[2][..., None, None, :]
         return tuple(idx), w
 
@@ -430,7 +447,7 @@ class VolumetricMapErrors:
         mean = self.scale * m._gather(m.displacement, idx, w)
         if self.include_rotation and m.rotation is not None:
             rot = self.scale * m._gather(m.rotation, idx, w)
-            mean = mean + np.cross(rot, contacts.probe_offset)
+            mean = mean + _cross(rot, contacts.probe_offset)
         out = np.empty((realization.trials, contacts.n, 3))
         out[:] = mean
         if not self._random:
