@@ -10,7 +10,9 @@ lobing, random, thermal):
   (``SessionErrors.measure``: the contact's realization into the Context, the contact on
   the ``probe.true_contacts`` port, ``probe.measured_points`` evaluated) beside the lean loop a
   user would write for the same numbers: ``ErrorModel.displacement`` of that realization on a
-  one-contact ``ContactBatch`` (the two agree to 1e-15 m, checked here).
+  one-contact ``ContactBatch`` (the two agree to 1e-15 m, checked here);
+- the median time of each contributor's ``evaluate`` on those one-contact batches (where the
+  lean call's time goes).
 
 The figures are printed, nothing is asserted (speed is a benchmark, not a test).
 
@@ -63,7 +65,13 @@ def main() -> None:
                              zip(session._per_contact, session.realization, fresh, strict=True)])
     inj, ctx = station.error_injection, session._contact_context
     diagram, lean, worst = [], [], 0.0
+    per_contributor = {c.name: [] for c in model.contributors}
     for c, r in zip(hits, realizations, strict=True):
+        batch = contact_batch([c], station)
+        for contributor, part in zip(model.contributors, r, strict=True):
+            t0 = time.perf_counter()
+            contributor.evaluate(part, batch)
+            per_contributor[contributor.name].append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         inj.set_realization(inj.GetMyMutableContextFromRoot(ctx), r)
         station.record_contacts(ctx, [c])
@@ -81,6 +89,8 @@ def main() -> None:
     print(f"  the same, lean numpy loop              median {statistics.median(lean) * ms:8.3f} ms   "
           f"(diagram / numpy = {statistics.median(diagram) / statistics.median(lean):.2f}; "
           f"largest difference {worst:.1e} m)")
+    for name, times in per_contributor.items():
+        print(f"    {name + '.evaluate':36s} median {statistics.median(times) * ms:8.3f} ms")
 
 
 if __name__ == "__main__":

@@ -645,6 +645,10 @@ def _float_list(value, where: str) -> np.ndarray:
 
 #: Trials per block of random numbers; each block has its own spawned stream.
 CHUNK_TRIALS = 8192
+#: Realizations of at most this many trials keep their per_machine deviates (see
+#: ``ParametricErrors._streams``), for the last DRAW_CACHE_SIZE realizations.
+DRAW_CACHE_TRIALS = 64
+DRAW_CACHE_SIZE = 8
 
 
 class ParametricErrors:
@@ -715,6 +719,7 @@ class ParametricErrors:
         self._S_basis = _sensitivity_basis(kinematic_type)
         if correlation == "per_machine":
             self._sqrt = {a: se_sqrt(tables.grid[a], self.correlation_length) for a in _AXES}
+        self._draw_cache: dict = {}
 
     def sample(self, rng: np.random.Generator, trials: int) -> SeededRealization:
         """Draw the seed of ``trials`` realizations from ``rng`` (a :class:`SeededRealization`)."""
@@ -752,27 +757,52 @@ class ParametricErrors:
             plan[a] = (_AXIS_COLS[a], A)
         return mean, plan
 
-    def _block_components(self, rng, trials: int, q: np.ndarray, plan) -> np.ndarray:
-        """Components of one block; ``rng`` is the block's stream (per_machine) or the
-        block's per-contact normals (independent, from :func:`point_normals`)."""
+    def _block_components(self, draws, trials: int, q: np.ndarray, plan) -> np.ndarray:
+        """Components of one block; ``draws`` are the block's normal deviates (per_machine,
+        from :meth:`_streams`) or its per-contact normals (independent, from :func:`point_normals`)."""
         mean, extra = plan
         if self.correlation == "independent":
-            return mean + extra * rng
+            return mean + extra * draws
         c = np.empty((trials, q.shape[0], 21))
         c[:] = mean
-        for a in _AXES:
+        for a, z in zip(_AXES, draws, strict=False):
             cols, A = extra[a]
-            z = rng.standard_normal((A.shape[0], trials, A.shape[1]))  # (6, t, r)
             c[..., cols] += np.matmul(z, A).transpose(1, 2, 0)
         t = self.tables
-        sq = t.squareness_std * rng.standard_normal((trials, 3))
+        sq = t.squareness_std * draws[3]
         c[..., _SQ_COLS] += sq[:, None, :]
         return c
 
     def _streams(self, realization: SeededRealization, q: np.ndarray):
+        """``(start, stop, draws)`` per block of trials (see :meth:`_block_components`).
+
+        per_machine: the block's deviates, in this order from its stream: (6, t, r) per axis x,
+        y, z (r the rank of the axis's square root) and (t, 3) for the squareness.  They do not
+        depend on the contacts, so for a realization of a few trials (the session machine and a
+        repeat-method trial evaluate the same one at every contact) they are kept, for the last
+        :data:`DRAW_CACHE_SIZE` realizations, and not drawn again.
+        """
         if self.correlation == "independent":
             return point_normals(realization, CHUNK_TRIALS, q, 21)
-        return blocks(realization, CHUNK_TRIALS)
+        if realization.trials > DRAW_CACHE_TRIALS:
+            return self._draw_blocks(realization)
+        key = (realization.seed, realization.trials)
+        cached = self._draw_cache.get(key)
+        if cached is None:
+            cached = tuple(self._draw_blocks(realization))
+            if len(self._draw_cache) >= DRAW_CACHE_SIZE:
+                self._draw_cache.pop(next(iter(self._draw_cache)))
+            self._draw_cache[key] = cached
+        return cached
+
+    def _draw_blocks(self, realization: SeededRealization):
+        ranks = [self._sqrt[a].shape[1] for a in _AXES]
+        for start, stop, rng in blocks(realization, CHUNK_TRIALS):
+            t = stop - start
+            draws = tuple(rng.standard_normal((6, t, r)) for r in ranks) + (rng.standard_normal((t, 3)),)
+            for z in draws:
+                z.setflags(write=False)
+            yield start, stop, draws
 
     def components(self, realization: SeededRealization, axes) -> np.ndarray:
         """The 21 component values of each trial at each readout, (trials, n, 21).
@@ -785,8 +815,8 @@ class ParametricErrors:
         q = _points("axes", axes).reshape(-1, 3)
         out = np.empty((realization.trials, q.shape[0], 21))
         plan = self._plan(q)
-        for start, stop, rng in self._streams(realization, q):
-            out[start:stop] = self._block_components(rng, stop - start, q, plan)
+        for start, stop, draws in self._streams(realization, q):
+            out[start:stop] = self._block_components(draws, stop - start, q, plan)
         return out
 
     def evaluate(self, realization: SeededRealization, contacts: ContactBatch) -> np.ndarray:
@@ -800,8 +830,8 @@ class ParametricErrors:
             u = np.empty((q.shape[0], 7))
             u[:, 0], u[:, 1:4], u[:, 4:] = 1.0, p, q
             St = (u @ self._S_basis).reshape(-1, 3, 21).transpose(0, 2, 1)  # (n, 21, 3)
-        for start, stop, rng in self._streams(realization, q):
-            c = self._block_components(rng, stop - start, q, plan)
+        for start, stop, draws in self._streams(realization, q):
+            c = self._block_components(draws, stop - start, q, plan)
             if self.method == "first_order":
                 out[start:stop] = np.matmul(c.transpose(1, 0, 2), St).transpose(1, 0, 2)
             else:

@@ -115,6 +115,10 @@ _L_TOL = 1e-12  # m: stylus lengths closer than this are the same map
 _A_TOL = 1e-9  # deg
 _CORRELATIONS = ("independent", "per_machine")
 _OUTSIDE = ("error", "clamp")
+#: Realizations of at most this many trials keep their node draws (``ProbeErrors._node_normals``),
+#: the last NODE_CACHE_SIZE nodes.
+NODE_CACHE_TRIALS = 64
+NODE_CACHE_SIZE = 4096
 #: Largest probe error a map may hold [m]: touch-trigger lobing is micrometres (TP2 datasheet
 #: 0.8 um, the thesis's maps < 20 um); 1 mm means a unit mistake.
 PLAUSIBLE_PROBE_ERROR = 1e-3
@@ -154,7 +158,8 @@ def probe_rotation(a_deg, b_deg) -> np.ndarray:
     """
     a = np.deg2rad(np.asarray(a_deg, dtype=float))
     b = np.deg2rad(np.asarray(b_deg, dtype=float))
-    a, b = np.broadcast_arrays(a, b)
+    if a.shape != b.shape:
+        a, b = np.broadcast_arrays(a, b)
     ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
     T = np.empty(a.shape + (3, 3))  # entry by entry (nested np.stack is slow for small inputs)
     T[..., 0, 0], T[..., 0, 1], T[..., 0, 2] = ca * cb, -sb, -sa * cb
@@ -203,14 +208,16 @@ def probing_angles(direction, a_deg, b_deg) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(
             f"direction must have shape (n, 3) or (3,); got shape {np.shape(direction)}"
         )
-    if not np.all(np.isfinite(d)):
-        raise ValueError("direction contains NaN or inf; expected finite vectors")
     norm = np.linalg.norm(d, axis=1)
-    if np.any(norm == 0.0):
-        bad = int(np.argmin(norm))
-        raise ValueError(
-            f"direction[{bad}] is the zero vector; expected a non-zero probing direction"
-        )
+    # the usual case in two reductions (NaN fails both comparisons, inf the second)
+    if not (norm.size == 0 or (norm.min() > 0.0 and norm.max() < np.inf)):
+        if not np.all(np.isfinite(d)):
+            raise ValueError("direction contains NaN or inf; expected finite vectors")
+        if np.any(norm == 0.0):
+            bad = int(np.argmin(norm))
+            raise ValueError(
+                f"direction[{bad}] is the zero vector; expected a non-zero probing direction"
+            )
     n = d.shape[0]
     T = probe_rotation(_angles_per_point("a_deg", a_deg, n), _angles_per_point("b_deg", b_deg, n))
     v = np.einsum("nji,nj->ni", T, d / norm[:, None])
@@ -733,6 +740,8 @@ class ProbeErrors:
     outside: str = "error"
     use_std: bool = True
     name: str = "probe"
+    _node_cache: dict = field(init=False, repr=False, compare=False, default_factory=dict)
+    _setup_cache: dict = field(init=False, repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.maps, ProbeMapSet):
@@ -818,8 +827,14 @@ class ProbeErrors:
             out = np.zeros((trials, n))
         for g, (L, A) in enumerate(setups):
             sel = np.flatnonzero(inverse == g)
-            map_idx, map_w = self.maps.weights(L, A)
-            for k, wk in zip(map_idx, map_w, strict=True):
+            # the maps of a setup are a pure function of (L, A): kept (a session has a few setups)
+            key = (float(L), float(A))
+            setup = self._setup_cache.get(key)
+            if setup is None:
+                if len(self._setup_cache) >= NODE_CACHE_SIZE:
+                    self._setup_cache.clear()
+                setup = self._setup_cache[key] = self.maps.weights(L, A)
+            for k, wk in zip(*setup, strict=True):
                 m = self.maps.maps[k]
                 idx, w = m.node_weights(lat[sel], lon[sel], clamp=self.outside == "clamp")
                 if self.correlation == "independent":
@@ -836,11 +851,7 @@ class ProbeErrors:
                     if not self.use_std:
                         values[c] = m.node_mean[node]
                         continue
-                    # np.random.default_rng([seed, k, node]) spelled out (the same stream, less
-                    # argument handling)
-                    stream = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
-                        [realization.seed, int(k), node])))
-                    values[c] = stream.standard_normal(trials)
+                    values[c] = self._node_normals(realization, int(k), node)
                     values[c] *= m.node_std[node]
                     values[c] += m.node_mean[node]
                 out[:, sel] += wk * (W.T @ values).T
@@ -851,6 +862,30 @@ class ProbeErrors:
             z = np.random.default_rng(realization.seed).standard_normal((n, trials)).T
             return mean + std * z
         return out
+
+    def _node_normals(self, realization: _ProbeDraw, k: int, node: int) -> np.ndarray:
+        """The (trials,) standard normals of node ``node`` of map ``k``: the stream
+        ``default_rng([seed, k, node])``.
+
+        A realization of a few trials is evaluated at every contact of a session or a
+        repeat-method trial, touching the same nodes again and again, so for realizations of
+        at most :data:`NODE_CACHE_TRIALS` trials the draws are kept (the last
+        :data:`NODE_CACHE_SIZE` nodes); creating the stream is most of the cost of a contact.
+        """
+        key = (realization.seed, realization.trials, k, node)
+        if realization.trials <= NODE_CACHE_TRIALS:
+            z = self._node_cache.get(key)
+            if z is not None:
+                return z
+        # np.random.default_rng([seed, k, node]) spelled out (the same stream, less argument handling)
+        seq = np.random.SeedSequence([realization.seed, k, node])
+        z = np.random.Generator(np.random.PCG64(seq)).standard_normal(realization.trials)
+        if realization.trials <= NODE_CACHE_TRIALS:
+            z.setflags(write=False)
+            if len(self._node_cache) >= NODE_CACHE_SIZE:
+                self._node_cache.pop(next(iter(self._node_cache)))
+            self._node_cache[key] = z
+        return z
 
     def evaluate(self, realization: _ProbeDraw, contacts: ContactBatch) -> np.ndarray:
         """Displacements ``E_p d`` of the tip centres, (trials, n, 3), metres, in ``M``."""

@@ -421,6 +421,10 @@ class VolumetricMapErrors:
         self.scale = float(scale)
         self.include_rotation = bool(include_rotation)
         self._random = volumetric_map.std is not None and self.scale > 0
+        self._disp_rot = None
+        if self.include_rotation and volumetric_map.rotation is not None:
+            self._disp_rot = np.concatenate([volumetric_map.displacement, volumetric_map.rotation], axis=-1)
+            self._disp_rot.setflags(write=False)
         if self._random and correlation == "per_machine":
             self._sqrt = [se_sqrt(g, self.correlation_length) for g in
                           (volumetric_map.x, volumetric_map.y, volumetric_map.z)]  # fmt: skip
@@ -444,10 +448,13 @@ class VolumetricMapErrors:
         """Map displacement at every contact in every trial, (trials, n, 3) metres."""
         m = self.map
         idx, w = m.weights(contacts.axes)
-        mean = self.scale * m._gather(m.displacement, idx, w)
-        if self.include_rotation and m.rotation is not None:
-            rot = self.scale * m._gather(m.rotation, idx, w)
+        if self._disp_rot is not None:  # displacement and rotation in one gather
+            both = m._gather(self._disp_rot, idx, w)
+            mean = self.scale * both[..., :3]
+            rot = self.scale * both[..., 3:]
             mean = mean + _cross(rot, contacts.probe_offset)
+        else:
+            mean = self.scale * m._gather(m.displacement, idx, w)
         out = np.empty((realization.trials, contacts.n, 3))
         out[:] = mean
         if not self._random:

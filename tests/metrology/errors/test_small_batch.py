@@ -2,7 +2,8 @@
 
 The evaluate internals were made cheap for one contact and one trial (the session machine measures
 every hit that way): cached per-contributor constants, explicit component arithmetic instead of
-``np.cross``, one interpolation per axis.  These tests recompute each touched contributor's
+``np.cross``, one interpolation per axis, the random deviates of a realization of a few trials
+kept between calls.  These tests recompute each touched contributor's
 displacements by a separate route, written out here (``np.interp`` and scipy's
 ``RegularGridInterpolator`` for the tables and maps, ``np.cross`` for the lever arms, a per-node
 scalar loop for the probe rings, the random streams rebuilt from their documented keys), on
@@ -244,6 +245,13 @@ def test_probe_evaluate_matches_ring_by_ring_reference(tp2_maps, trials, n):
     got = pe.evaluate(real, batch)
     assert got.shape == (trials, n, 3)
     np.testing.assert_allclose(got, probe_reference(pe, real.seed, trials, batch), rtol=0, atol=ATOL)
+    # again contact by contact, now from the kept node draws: the same values
+    for k in range(n):
+        one = ContactBatch(tip_center=batch.tip_center[k:k + 1], axes=batch.axes[k:k + 1],
+                           direction=batch.direction[k:k + 1], a_deg=batch.a_deg[k],
+                           b_deg=batch.b_deg[k], stylus_length=batch.stylus_length[k],
+                           tip_diameter=0.002)  # fmt: skip
+        np.testing.assert_allclose(pe.evaluate(real, one)[:, 0], got[:, k], rtol=0, atol=ATOL)
 
 
 def test_probe_evaluate_across_the_longitude_seam(tp2_maps):
