@@ -517,11 +517,14 @@ class ParametricTables:
         """:meth:`stats` of validated readouts ``q`` from their :meth:`axis_weights` (by axis)."""
         mean = np.empty(q.shape[:-1] + (21,))
         std = np.empty_like(mean)
-        i0, i1, w = (np.stack([weights[a][k] for a in _AXES], axis=-1) for k in range(3))  # (..., 3)
+        lead = q.shape[:-1]
+        i0, i1 = np.empty(lead + (3,), dtype=np.intp), np.empty(lead + (3,), dtype=np.intp)
+        w = np.empty(lead + (3,))
+        for k, a in enumerate(_AXES):  # (..., 3) per axis, filled in place (np.stack is slow on a few)
+            i0[..., k], i1[..., k], w[..., k] = weights[a]
         axis = np.arange(3)
         w = w[..., None]
         v = (1 - w) * self._stack[axis, i0] + w * self._stack[axis, i1]  # (..., 3, 12)
-        lead = q.shape[:-1]
         mean[..., _AXIS_COLS_ALL] = v[..., :6].reshape(lead + (18,))
         std[..., _AXIS_COLS_ALL] = v[..., 6:].reshape(lead + (18,))
         mean[..., _SQ_COLS] = self.squareness_mean
