@@ -649,7 +649,7 @@ def _float_list(value, where: str) -> np.ndarray:
 #: Trials per block of random numbers; each block has its own spawned stream.
 CHUNK_TRIALS = 8192
 #: Realizations of at most this many trials keep their per_machine deviates (see
-#: ``ParametricErrors._streams``), for the last DRAW_CACHE_SIZE realizations.
+#: ``ParametricErrors._streams``), up to DRAW_CACHE_SIZE realizations (then the cache starts afresh).
 DRAW_CACHE_TRIALS = 64
 DRAW_CACHE_SIZE = 8
 
@@ -782,8 +782,8 @@ class ParametricErrors:
         per_machine: the block's deviates, in this order from its stream: (6, t, r) per axis x,
         y, z (r the rank of the axis's square root) and (t, 3) for the squareness.  They do not
         depend on the contacts, so for a realization of a few trials (the session machine and a
-        repeat-method trial evaluate the same one at every contact) they are kept, for the last
-        :data:`DRAW_CACHE_SIZE` realizations, and not drawn again.
+        repeat-method trial evaluate the same one at every contact) they are kept (up to
+        :data:`DRAW_CACHE_SIZE` realizations, then afresh) and not drawn again.
         """
         if self.correlation == "independent":
             return point_normals(realization, CHUNK_TRIALS, q, 21)
@@ -794,7 +794,7 @@ class ParametricErrors:
         if cached is None:
             cached = tuple(self._draw_blocks(realization))
             if len(self._draw_cache) >= DRAW_CACHE_SIZE:
-                self._draw_cache.pop(next(iter(self._draw_cache)))
+                self._draw_cache.clear()  # one C call: safe beside other threads
             self._draw_cache[key] = cached
         return cached
 

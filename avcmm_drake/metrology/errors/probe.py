@@ -116,7 +116,7 @@ _A_TOL = 1e-9  # deg
 _CORRELATIONS = ("independent", "per_machine")
 _OUTSIDE = ("error", "clamp")
 #: Realizations of at most this many trials keep their node draws (``ProbeErrors._node_normals``),
-#: the last NODE_CACHE_SIZE nodes.
+#: up to NODE_CACHE_SIZE nodes (then the cache starts afresh).
 NODE_CACHE_TRIALS = 64
 NODE_CACHE_SIZE = 4096
 #: Largest probe error a map may hold [m]: touch-trigger lobing is micrometres (TP2 datasheet
@@ -869,8 +869,8 @@ class ProbeErrors:
 
         A realization of a few trials is evaluated at every contact of a session or a
         repeat-method trial, touching the same nodes again and again, so for realizations of
-        at most :data:`NODE_CACHE_TRIALS` trials the draws are kept (the last
-        :data:`NODE_CACHE_SIZE` nodes); creating the stream is most of the cost of a contact.
+        at most :data:`NODE_CACHE_TRIALS` trials the draws are kept (up to
+        :data:`NODE_CACHE_SIZE` nodes, then afresh); creating the stream is most of the cost of a contact.
         """
         key = (realization.seed, realization.trials, k, node)
         if realization.trials <= NODE_CACHE_TRIALS:
@@ -883,7 +883,7 @@ class ProbeErrors:
         if realization.trials <= NODE_CACHE_TRIALS:
             z.setflags(write=False)
             if len(self._node_cache) >= NODE_CACHE_SIZE:
-                self._node_cache.pop(next(iter(self._node_cache)))
+                self._node_cache.clear()  # one C call: safe beside other threads
             self._node_cache[key] = z
         return z
 

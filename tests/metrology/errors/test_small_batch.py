@@ -267,3 +267,21 @@ def test_probe_evaluate_across_the_longitude_seam(tp2_maps):
     assert ring[0] > lon[0]  # the first queries fall between the last and the first node
     real = pe.sample(np.random.default_rng(2), 3)
     np.testing.assert_allclose(pe.evaluate(real, batch), probe_reference(pe, real.seed, 3, batch), rtol=0, atol=ATOL)
+
+
+def test_kept_draws_stay_right_past_the_cache_size(tables, tp2_maps, monkeypatch):
+    """More realizations than the caches hold (they start afresh): every value as a fresh contributor's."""
+    from avcmm_drake.metrology.errors import probe as PR
+
+    monkeypatch.setattr(P, "DRAW_CACHE_SIZE", 2)
+    monkeypatch.setattr(PR, "NODE_CACHE_SIZE", 3)
+    batch = contacts(3, seed=4)
+    kept = (P.ParametricErrors("moving_bridge", tables), ProbeErrors(tp2_maps, outside="clamp"))
+    rng = np.random.default_rng(9)
+    reals = [[c.sample(rng, 2) for c in kept] for _ in range(5)]
+    for _ in range(2):
+        for r in reals:
+            fresh = (P.ParametricErrors("moving_bridge", tables), ProbeErrors(tp2_maps, outside="clamp"))
+            for c, f, part in zip(kept, fresh, r, strict=True):
+                np.testing.assert_allclose(c.evaluate(part, batch), f.evaluate(part, batch), rtol=0, atol=ATOL)
+    assert len(kept[0]._draw_cache) <= 2 and len(kept[1]._node_cache) <= 3
