@@ -62,6 +62,16 @@ def contacts(n: int, seed: int) -> ContactBatch:
                         stylus_length=L, tip_diameter=0.002)  # fmt: skip
 
 
+def _contact_by_contact(pe, real, batch, got):
+    """Each contact of ``batch`` evaluated on its own gives its column of the batch's values ``got``."""
+    for k in range(batch.n):
+        one = ContactBatch(tip_center=batch.tip_center[k:k + 1], axes=batch.axes[k:k + 1],
+                           direction=batch.direction[k:k + 1], a_deg=batch.a_deg[k],
+                           b_deg=batch.b_deg[k], stylus_length=batch.stylus_length[k],
+                           tip_diameter=0.002)  # fmt: skip
+        np.testing.assert_allclose(pe.evaluate(real, one)[:, 0], got[:, k], rtol=0, atol=ATOL)
+
+
 # ----------------------------------------------------------------------------- parametric
 
 def sensitivity_with_cross(kinematic_type, q, p):
@@ -143,12 +153,7 @@ def test_parametric_evaluate_matches_reference(tables, correlation, trials, n):
     assert got.shape == (trials, n, 3)
     np.testing.assert_allclose(got, ref, rtol=0, atol=ATOL)
     # contact by contact: the same values (a batch's plan does not mix contacts)
-    for k in range(n):
-        one = ContactBatch(tip_center=batch.tip_center[k:k + 1], axes=batch.axes[k:k + 1],
-                           direction=batch.direction[k:k + 1], a_deg=batch.a_deg[k],
-                           b_deg=batch.b_deg[k], stylus_length=batch.stylus_length[k],
-                           tip_diameter=0.002)  # fmt: skip
-        np.testing.assert_allclose(pe.evaluate(real, one)[:, 0], got[:, k], rtol=0, atol=ATOL)
+    _contact_by_contact(pe, real, batch, got)
 
 
 def test_tables_stats_match_np_interp_on_any_leading_shape(tables):
@@ -246,12 +251,7 @@ def test_probe_evaluate_matches_ring_by_ring_reference(tp2_maps, trials, n):
     assert got.shape == (trials, n, 3)
     np.testing.assert_allclose(got, probe_reference(pe, real.seed, trials, batch), rtol=0, atol=ATOL)
     # again contact by contact, now from the kept node draws: the same values
-    for k in range(n):
-        one = ContactBatch(tip_center=batch.tip_center[k:k + 1], axes=batch.axes[k:k + 1],
-                           direction=batch.direction[k:k + 1], a_deg=batch.a_deg[k],
-                           b_deg=batch.b_deg[k], stylus_length=batch.stylus_length[k],
-                           tip_diameter=0.002)  # fmt: skip
-        np.testing.assert_allclose(pe.evaluate(real, one)[:, 0], got[:, k], rtol=0, atol=ATOL)
+    _contact_by_contact(pe, real, batch, got)
 
 
 def test_probe_evaluate_across_the_longitude_seam(tp2_maps):
