@@ -11,3 +11,14 @@ def best_of(f, repeat: int = 3):
         out = f()
         times.append(time.perf_counter() - t0)
     return min(times), out
+
+
+def bare_replays(cmm, program, n: int) -> float:
+    """Wall time [s] of ``n`` replays of ``program`` by the engine alone: the floor of any per-trial
+    engine (no error model in the machine, no fit; the session machine paused, so no contact is
+    measured with the scenario's errors)."""
+    t0 = time.perf_counter()
+    with cmm.session_errors.paused():
+        for _ in range(n):
+            cmm.replay(program)
+    return time.perf_counter() - t0

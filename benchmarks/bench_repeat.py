@@ -19,6 +19,8 @@ run, by the reuse method; it prints wall and CPU time, the load, and both runs' 
 import sys
 import time
 
+from _timing import bare_replays
+
 from avcmm_drake import VirtualCmm
 from avcmm_drake.estimate import CircleMeasurand, estimate_uncertainty, repeat_runner
 from avcmm_drake.metrology.errors.model import build_error_model
@@ -51,11 +53,7 @@ def rates(qualified: bool):
     t0 = time.perf_counter()
     engine = estimate_uncertainty(batch, method="repeat-engine", trials=ENGINE_TRIALS, repeat=run, **kw)
     t_engine = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    with cmm.session_errors.paused():  # the engine alone: the session machine measures nothing
-        for _ in range(ENGINE_TRIALS):
-            cmm.replay(program)
-    t_bare = time.perf_counter() - t0
+    t_bare = bare_replays(cmm, program, ENGINE_TRIALS)
     t0 = time.perf_counter()
     run.batched()
     t_setup = time.perf_counter() - t0

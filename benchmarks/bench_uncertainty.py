@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 from _lean import lean_circle_fit, lean_sphere_fit
-from _timing import best_of
+from _timing import bare_replays, best_of
 
 from avcmm_drake import VirtualCmm
 from avcmm_drake.estimate import CircleMeasurand, SphereMeasurand, estimate_uncertainty
@@ -62,11 +62,7 @@ def repeat_benchmark(trials: int = 200):
     estimate_uncertainty(batch, error_model=model, measurand=meas, trials=trials, seed=1, method="repeat-engine",
                          repeat=run)
     t_rep = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    with cmm.session_errors.paused():  # the engine alone: the session machine measures nothing
-        for _ in range(trials):
-            cmm.replay(program)
-    t_bare = time.perf_counter() - t0
+    t_bare = bare_replays(cmm, program, trials)
     print(f"repeat-engine method (per trial; batched: bench_repeat.py), 4-point ring, full FN503/TP2 model: "
           f"{trials / t_rep:6.0f} trials/s   bare replays: "
           f"{trials / t_bare:6.0f} /s   (thesis: 100 trials in 8-10 min)   target >= 100 trials/s")
